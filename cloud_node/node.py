@@ -33,7 +33,11 @@ class CloudNode:
         self.trajectory = trajectory
         self.receiver = receiver
         self.u = np.zeros(dof)
-        self.q_d = np.zeros(dof)
+        # The desired [q_d; qd_d; qdd_d], rewritten in place every tick; q_d and the rest are views of it.
+        self._desired = np.zeros(3 * dof)
+        self.q_d = self._desired[:dof]
+        self._x_d = self._desired[: 2 * dof]
+        self._qdd_d = self._desired[2 * dof :]
         self.seq = -1
         self.awaiting_first = False
 
@@ -71,15 +75,11 @@ class CloudNode:
                     self._start_from(now, new)
                 for p in self.active:
                     p.correct(now, new.t_sample, new.q)
-        q_d, qd_d, qdd_d = self.trajectory(now)
-        self.q_d = q_d
-        if self.awaiting_first:
-            self.seq += 1
-            return [TorqueCommand(self.robot_id, self.seq, now, now, self.u)]
-        p = self.predictor
-        self.u = u = self.controller(q_d, qd_d, qdd_d, p.q_hat, p.qd_hat)
+        self.trajectory.stacked(now, self._desired)
         self.seq += 1
-        return [TorqueCommand(self.robot_id, self.seq, now, now, u)]
+        if not self.awaiting_first:
+            self.u = self.controller.command(self._x_d, self._qdd_d, self.predictor.x)
+        return [TorqueCommand(self.robot_id, self.seq, now, now, self.u)]
 
     @property
     def effective_delay_sample_time(self) -> float:

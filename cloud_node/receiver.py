@@ -7,7 +7,7 @@ does the same).
 
 from __future__ import annotations
 
-import math
+from math import isfinite
 
 
 class MeasurementReceiver:
@@ -33,6 +33,7 @@ class MeasurementReceiver:
         self.freshest = policy == "freshest"
         self.robot_id = robot_id
         self.dof = dof
+        self._shape = (dof,)
         self.held = None
         self.accepted = 0
         self.stale = 0
@@ -45,15 +46,25 @@ class MeasurementReceiver:
     def offer(self, inbox) -> object | None:
         """Consider the messages delivered this tick; return the newly held one, or None if unchanged."""
         new = None
+        seen, ring = self._seen, self._ring
         for msg in inbox:
             q = msg.q
-            if msg.robot_id != self.robot_id or q.shape != (self.dof,) or not math.isfinite(q.dot(q)):
+            # The sum of the elements is finite exactly when all of them are (short of overflow at 1e308).
+            if msg.robot_id != self.robot_id or q.shape != self._shape or not isfinite(sum(q.tolist())):
                 self.rejected += 1
                 continue
-            if msg.seq in self._seen:
+            seq = msg.seq
+            if seq in seen:
                 self.duplicate += 1
                 continue
-            self._remember(msg.seq)
+            # Remember seq, forgetting the one offered SEEN messages ago.
+            i = self._n_seen % self.SEEN
+            old = ring[i]
+            if old is not None:
+                seen.discard(old)
+            ring[i] = seq
+            seen.add(seq)
+            self._n_seen += 1
             held = new if new is not None else self.held
             if self.freshest and held is not None and msg.t_sample <= held.t_sample:
                 self.stale += 1
@@ -65,15 +76,6 @@ class MeasurementReceiver:
             self.accepted += 1
             self.held = new
         return new
-
-    def _remember(self, seq: int) -> None:
-        i = self._n_seen % self.SEEN
-        old = self._ring[i]
-        if old is not None:
-            self._seen.discard(old)
-        self._ring[i] = seq
-        self._seen.add(seq)
-        self._n_seen += 1
 
     def counters(self) -> dict:
         return {"accepted": self.accepted, "stale": self.stale, "duplicate": self.duplicate, "rejected": self.rejected}

@@ -1,4 +1,9 @@
-"""Desired joint trajectories q_d(t) with their first two derivatives (Assumption 1)."""
+"""Desired joint trajectories q_d(t) with their first two derivatives (Assumption 1).
+
+Every trajectory gives ``(q_d, qd_d, qdd_d) = traj(t)`` and the same three stacked
+into one vector of length 3n, ``traj.stacked(t, out)`` (what the cloud node uses,
+writing into its own buffer).
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,16 @@ import math
 import numpy as np
 
 
-class Sinusoid:
+class _Trajectory:
+    def __call__(self, t: float):
+        raise NotImplementedError
+
+    def stacked(self, t: float, out: np.ndarray | None = None) -> np.ndarray:
+        """[q_d; qd_d; qdd_d] at t, written into ``out`` (or a new array) and returned."""
+        return np.concatenate(self(t), out=out)
+
+
+class Sinusoid(_Trajectory):
     """q_d = offset + A sin(w t + phase); the paper uses A = (0.2, 0.1), w = 0.15 rad/s (Section 5)."""
 
     def __init__(self, amplitude, omega, phase=0.0, offset=0.0):
@@ -17,21 +31,38 @@ class Sinusoid:
         self.o = np.broadcast_to(np.asarray(offset, float), self.a.shape).copy()
         self._aw = self.a * self.w
         self._aww = -self._aw * self.w
-        # One tone for every joint (the paper's case): scalar sin/cos, three array ops per call.
-        self._shared = bool(np.all(self.w == self.w[0]) and np.all(self.p == self.p[0]))
+        n = self.a.size
+        self._n = n
+        # One tone for every joint (the paper's case): [q_d; qd_d; qdd_d] = W [1; sin; cos], one product.
+        self._shared = self.a.ndim == 1 and bool(np.all(self.w == self.w[0]) and np.all(self.p == self.p[0]))
         self._w0, self._p0 = float(self.w[0]), float(self.p[0])
+        self._tone = np.zeros((3 * n, 3))
+        self._tone[:n, 0] = self.o
+        self._tone[:n, 1] = self.a
+        self._tone[n:2 * n, 2] = self._aw
+        self._tone[2 * n:, 1] = self._aww
+        self._basis = np.array([1.0, 0.0, 0.0])
 
     def __call__(self, t: float):
         if self._shared:
-            arg = self._w0 * t + self._p0
-            s, c = math.sin(arg), math.cos(arg)
-        else:
-            arg = self.w * t + self.p
-            s, c = np.sin(arg), np.cos(arg)
+            d = self.stacked(t)
+            n = self._n
+            return d[:n], d[n:2 * n], d[2 * n:]
+        arg = self.w * t + self.p
+        s, c = np.sin(arg), np.cos(arg)
         return self.o + self.a * s, self._aw * c, self._aww * s
 
+    def stacked(self, t: float, out: np.ndarray | None = None) -> np.ndarray:
+        if not self._shared:
+            return np.concatenate(self(t), out=out)
+        arg = self._w0 * t + self._p0
+        basis = self._basis
+        basis[1] = math.sin(arg)
+        basis[2] = math.cos(arg)
+        return self._tone.dot(basis, out)
 
-class MultiSine:
+
+class MultiSine(_Trajectory):
     """A sum of sinusoids per joint: a richer excitation than the paper's single tone."""
 
     def __init__(self, components):
@@ -45,7 +76,7 @@ class MultiSine:
         return q, qd, qdd
 
 
-class Step:
+class Step(_Trajectory):
     """A step from `initial` to `final` at `t_step`, optionally smoothed by a cosine ramp of `rise_s`.
 
     An ideal step (rise_s = 0) violates Assumption 1 (bounded derivatives): its

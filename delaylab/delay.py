@@ -19,6 +19,7 @@ import math
 import statistics
 from collections import deque
 from heapq import heappop, heappush
+from operator import itemgetter
 from pathlib import Path
 from typing import Protocol
 
@@ -69,14 +70,16 @@ class _Block:
         return self._buf[i]
 
 
-class _IndependentDelay:
-    """An independent delay per message from ``draw(n)``, pre-drawn in blocks."""
-
-    def __init__(self, draw):
-        self._next = _Block(draw).next
+class _IndependentDelay(_Block):
+    """An independent delay per message from ``draw(n)``, pre-drawn in blocks (``next`` inlined: one call per message)."""
 
     def sample(self, t_send: float) -> float:
-        return self._next()
+        i = self._i
+        if i == len(self._buf):
+            self._buf = self._draw(BLOCK).tolist()
+            i = 0
+        self._i = i + 1
+        return self._buf[i]
 
 
 class UniformDelay(_IndependentDelay):
@@ -351,6 +354,10 @@ class GilbertElliottLoss:
 
 # ---------------------------------------------------------------- the channel
 
+# Fields of a copy in flight, (arrival, key, t_send, msg).
+_ARRIVAL = itemgetter(0)
+_T_SEND = itemgetter(2)
+
 
 class Channel:
     """One direction of the link: messages in at their send time, out at their arrival time.
@@ -396,10 +403,9 @@ class Channel:
         self.lost = 0
         self.duplicated = 0
         self.reordered = 0
-        # Delivered (arrival, delay) pairs: appended to lists (cheapest per message),
-        # moved into growing numpy buffers every BLOCK entries to stay compact.
-        self._la: list = []
-        self._ld: list = []
+        # Delivered copies, as queued (arrival, key, t_send, msg): appended as they go out (cheapest per
+        # message), their (arrival, delay) moved into growing numpy buffers every BLOCK entries.
+        self._delivered_log: list = []
         self._arr = np.empty(BLOCK)
         self._dly = np.empty(BLOCK)
         self._n_log = 0
@@ -449,44 +455,50 @@ class Channel:
         """Every message whose arrival time is at or before ``now``, in arrival order."""
         limit = now + TIME_EPS
         dq, h = self._inorder, self._heap
-        if not ((dq and dq[0][0] <= limit) or (h and h[0][0] <= limit)):
+        # Each source is in (arrival, key) order, so the due copies of both, sorted, are the merge.
+        if dq and dq[0][0] <= limit:
+            due = [dq.popleft()]
+            while dq and dq[0][0] <= limit:
+                due.append(dq.popleft())
+            if h and h[0][0] <= limit:
+                while h and h[0][0] <= limit:
+                    due.append(heappop(h))
+                due.sort()
+        elif h and h[0][0] <= limit:
+            due = [heappop(h)]
+            while h and h[0][0] <= limit:
+                due.append(heappop(h))
+        else:
             return []
         out = []
-        la, ld = self._la, self._ld
         newest = self._newest
-        while True:
-            if dq and dq[0][0] <= limit:
-                e = heappop(h) if h and h[0] < dq[0] else dq.popleft()
-            elif h and h[0][0] <= limit:
-                e = heappop(h)
-            else:
-                break
-            arrival, key, t_send, msg = e
+        for _, key, _, msg in due:
             out.append(msg)
             k = key >> 1
             if k < newest:
                 self.reordered += 1
             else:
                 newest = k
-            la.append(arrival)
-            ld.append(arrival - t_send)
         self._newest = newest
         self.delivered += len(out)
-        if len(la) >= BLOCK:
+        log = self._delivered_log
+        log.extend(due)
+        if len(log) >= BLOCK:
             self._flush()
         return out
 
     def _flush(self) -> None:
-        n, m = self._n_log, len(self._la)
+        log = self._delivered_log
+        n, m = self._n_log, len(log)
         if n + m > len(self._arr):
             size = max(2 * len(self._arr), n + m)
             self._arr = np.resize(self._arr, size)
             self._dly = np.resize(self._dly, size)
-        self._arr[n:n + m] = self._la
-        self._dly[n:n + m] = self._ld
+        arrival = self._arr[n:n + m]
+        arrival[...] = list(map(_ARRIVAL, log))
+        np.subtract(arrival, list(map(_T_SEND, log)), out=self._dly[n:n + m])
         self._n_log = n + m
-        self._la.clear()
-        self._ld.clear()
+        log.clear()
 
     def delivery_log(self) -> tuple[np.ndarray, np.ndarray]:
         """(arrival time, delay) of every delivered copy, in delivery order (copies of the buffers)."""

@@ -6,7 +6,7 @@ real-time process run this same code; only the clock and the link differ.
 
 from __future__ import annotations
 
-import math
+from math import isfinite
 
 import numpy as np
 
@@ -31,6 +31,7 @@ class RobotNode:
         self.robot_id = robot_id
         self.plant = plant
         self.dof = plant.dof
+        self._shape = (self.dof,)
         self.publish_every = int(publish_every)
         self.watchdog_timeout = float(watchdog_timeout)
         self.safe_damping = float(safe_damping) if safe_action == "damping" else 0.0
@@ -39,8 +40,11 @@ class RobotNode:
         self.safe_steps = 0
         self.last_command_time = None
         self.tau_commanded = np.zeros(self.dof)
-        self.tau_applied = np.zeros(self.dof)
-        self._tau_buf = np.zeros(self.dof)
+        # Accepted commands are clamped straight into the plant's actuator input, which stays tau_applied.
+        self._tau_buf = plant.tau_input
+        self._tau_buf[:] = 0.0
+        self.tau_applied = self._tau_buf
+        self._q = plant.q
         self.cmd_seq = -1
         self.seq = -1
         self.steps = 0
@@ -60,12 +64,14 @@ class RobotNode:
 
     def _sample(self, t: float) -> JointState:
         self.seq += 1
-        return JointState(self.robot_id, self.seq, t, t, self.plant.q.copy())
+        return JointState(self.robot_id, self.seq, t, t, self._q.copy())
 
     def _accept(self, now: float, inbox: list[TorqueCommand]) -> None:
+        newest = None
         for cmd in inbox:
             tau = cmd.tau
-            if cmd.robot_id != self.robot_id or tau.shape != (self.dof,) or not math.isfinite(tau.dot(tau)):
+            # The sum of the elements is finite exactly when all of them are (short of overflow at 1e308).
+            if cmd.robot_id != self.robot_id or tau.shape != self._shape or not isfinite(sum(tau.tolist())):
                 self.dropped_commands += 1
             elif cmd.seq <= self.cmd_seq or now - cmd.t_sample > self.watchdog_timeout:
                 self.stale_commands += 1
@@ -75,7 +81,9 @@ class RobotNode:
                 self.last_command_time = now
                 if self.safe:
                     self.safe = False
-                self.tau_applied = self.plant.clamp(tau, out=self._tau_buf)
+                newest = tau
+        if newest is not None:
+            self.tau_applied = self.plant.clamp(newest, out=self._tau_buf)
 
     def tick(self, now: float, inbox: list[TorqueCommand]) -> list[JointState]:
         """Apply the newest command over [now, now + dt), step, and publish q(now + dt) if due."""
@@ -94,4 +102,6 @@ class RobotNode:
         self.steps += 1
         if self.steps % self.publish_every:
             return []
-        return [self._sample(now + self.plant.dt)]
+        self.seq += 1
+        t = now + self.plant.dt
+        return [JointState(self.robot_id, self.seq, t, t, self._q.copy())]

@@ -6,6 +6,7 @@ arm has q, qd and tau.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import mujoco
@@ -47,9 +48,11 @@ class Plant:
         self.env_damping = float(env_damping)
         self.env_sine = float(env_sine)
         m.dof_damping[:] += self.env_damping
-        self._minus_sine = np.full(self.dof, -self.env_sine)
         self.tau_low = np.where(m.actuator_ctrllimited, m.actuator_ctrlrange[:, 0], -np.inf)
         self.tau_high = np.where(m.actuator_ctrllimited, m.actuator_ctrlrange[:, 1], np.inf)
+        # A torque within [max low, min high] is inside every joint's range.
+        self._inside_low = float(self.tau_low.max())
+        self._inside_high = float(self.tau_high.min())
         self._views()
         self._scratch = mujoco.MjData(self.model)
         self.joint_names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(m.njnt)]
@@ -76,20 +79,36 @@ class Plant:
         return self._qvel
 
     @property
+    def tau_input(self) -> np.ndarray:
+        """The actuator input buffer itself: a torque clamped into it is applied by ``step`` without a copy."""
+        return self._ctrl
+
+    @property
     def time(self) -> float:
         return self.data.time
 
     def clamp(self, tau: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Torque limited to the actuators' ctrlrange (np.maximum/minimum: several times cheaper than np.clip)."""
+        """Torque limited to the actuators' ctrlrange (np.maximum/minimum: several times cheaper than np.clip).
+
+        A torque inside every joint's range (the usual case, tested on Python floats) is only copied.
+        """
+        values = tau.tolist()
+        if min(values) >= self._inside_low and max(values) <= self._inside_high:
+            if out is None:
+                return tau.copy()
+            out[...] = tau
+            return out
         out = np.maximum(tau, self.tau_low, out=out)
         return np.minimum(out, self.tau_high, out=out)
 
     def step(self, tau: np.ndarray) -> None:
         """One physics step of dt with the torque ``tau`` (already clamped by the caller)."""
-        self._ctrl[:] = tau
+        if tau is not self._ctrl:
+            self._ctrl[...] = tau
         if self.env_sine:
-            np.sin(self._qpos, out=self._qfrc)
-            np.multiply(self._qfrc, self._minus_sine, out=self._qfrc)
+            # On Python floats: cheaper than two ufunc calls for a few joints.
+            minus_sine = -self.env_sine
+            self._qfrc[...] = [minus_sine * math.sin(q) for q in self._qpos.tolist()]
         mujoco.mj_step(self.model, self.data)
 
     def inertia(self, q) -> np.ndarray:

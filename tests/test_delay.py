@@ -391,3 +391,28 @@ def test_channel_rejects_bad_arguments():
         D.Channel(D.ConstantDelay(0.0), "fifo", duplicate=1.5, rng=rng())
     with pytest.raises(ValueError, match="trace interpolation"):
         D.TraceDelay([0.0], [0.0], "cubic")
+
+
+def test_deliver_matches_a_sort_of_everything_in_flight():
+    """Slow reference for ``deliver``: keep every surviving copy, hand out those due sorted by (arrival, send order)."""
+    ch = D.Channel(D.UniformDelay(0.0, 0.05, rng(3)), "independent", loss=D.BernoulliLoss(0.1, rng(4)),
+                   duplicate=0.2, rng=rng(5))
+    ref_ch = D.Channel(D.UniformDelay(0.0, 0.05, rng(3)), "independent", loss=D.BernoulliLoss(0.1, rng(4)),
+                       duplicate=0.2, rng=rng(5))
+    pending, got, want = [], [], []
+    for k in range(3000):
+        now = k * 1e-3
+        ch.send(k, now)
+        ref_ch.send(k, now)
+        pending += ref_ch._inorder
+        pending += ref_ch._heap
+        ref_ch._inorder.clear()
+        ref_ch._heap.clear()
+        due = sorted(e for e in pending if e[0] <= now + D.TIME_EPS)
+        pending = [e for e in pending if e[0] > now + D.TIME_EPS]
+        want += [(e[3], e[0]) for e in due]
+        got += [(m, now) for m in ch.deliver(now)]
+    assert [m for m, _ in got] == [m for m, _ in want]
+    arrival, delay = ch.delivery_log()
+    np.testing.assert_array_equal(arrival, [a for _, a in want])
+    assert len(delay) == len(want) and np.all(delay >= 0.0) and np.all(delay <= 0.05 + 1e-12)

@@ -144,3 +144,29 @@ def test_cloud_can_start_from_the_first_measurement(paper_yaml):
     np.testing.assert_array_equal(ts["tau_cmd"][:first], 0.0)
     np.testing.assert_allclose(ts["q_hat_pid"][first], ts["q"][0], atol=1e-12)
     assert r.metrics["verdict"] == "ok" and r.metrics["prediction_rms"] < 1e-3
+
+
+def test_held_measurement_series_is_the_sampled_plant_position(paper_yaml):
+    """y[k] is the measurement held at step k: the true q recorded at its sample time, NaN before the first."""
+    r = run(paper_yaml)
+    ts = r.timeseries
+    held = np.isfinite(ts["y_t_sample"])
+    assert held.sum() > 3000 and held[-1]
+    rows = np.rint(ts["y_t_sample"][held] / 1e-3).astype(int)
+    np.testing.assert_array_equal(ts["y"][held], ts["q"][rows])
+    assert np.isnan(ts["y"][~held]).all()
+    assert np.all(np.diff(ts["y_t_sample"][held]) >= 0)  # the freshest receiver never goes back in sample time
+
+
+def test_plant_clamp_equals_np_clip(paper_yaml):
+    from delaylab import build
+
+    plant = build.make_plant(scenario.load(paper_yaml, SHORT))
+    lo, hi = plant.tau_low, plant.tau_high
+    out = np.zeros(plant.dof)
+    for tau in ([0.3, -0.2], [10.0, -10.0], [12.0, 0.0], [-1e300, 3.0], [np.inf, -np.inf], [np.nan, 1.0], [1.0, np.nan]):
+        tau = np.array(tau)
+        want = np.clip(tau, lo, hi)
+        np.testing.assert_array_equal(plant.clamp(tau), want)
+        assert plant.clamp(tau, out=out) is out
+        np.testing.assert_array_equal(out, want)

@@ -187,3 +187,108 @@ def test_pid_matches_time_domain_reference(delay_steps):
             pred.correct(t, s, y(s))
         got[k] = pred.q_hat
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
+
+
+def euler_reference(c1, c2, x0, spans, integration_dt=1e-3):
+    """Slow, obvious semi-implicit Euler of (11)-(12) with f = 0 under a held correction (c1, c2)."""
+    x1, x2 = np.array(x0[:2], float), np.array(x0[2:], float)
+    out = []
+    for span in spans:
+        steps = 1 if span <= integration_dt * (1 + 1e-9) else int(np.ceil(span / integration_dt - 1e-9))
+        h = span / steps
+        for _ in range(steps):
+            x2 = x2 + h * c2
+            x1 = x1 + h * (x2 + c1)
+        out.append(np.concatenate([x1, x2]))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("spans", [[1e-3] * 500, [1e-3, 2.5e-3, 1e-3, 7e-3, 0.4e-3, 1e-3] * 50])
+def test_model_free_step_matrix_matches_explicit_euler(spans):
+    pred = HighGainPredictor("hg", 2, 3.0)
+    x0 = [0.1, -0.2, 0.3, 0.05]
+    pred.reset(0.0, x0[:2], x0[2:])
+    pred.c1[:] = [0.2, -0.1]
+    pred.c2[:] = [1.5, -0.7]
+    pred._correction_changed()
+    t, got = 0.0, []
+    for span in spans:
+        t += span
+        pred.advance_to(t, np.zeros(2))
+        got.append(pred.x.copy())
+    ref = euler_reference(np.array([0.2, -0.1]), np.array([1.5, -0.7]), x0, spans)
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-14)
+    row = pred.history.lookup(t)[0]
+    np.testing.assert_array_equal(row, pred.x)
+
+
+def high_gain_reference(K_prime, injection, delay_steps, steps, dt, y_of_t):
+    """Slow, obvious numpy reading of (85) under a constant delay of d steps, with its own delay line of x_hat."""
+    n = 2
+    x1, x2, c1, c2 = (np.zeros(n) for _ in range(4))
+    hist, out = [], np.zeros((steps, 2 * n))
+    y_last = s_last = None
+    for k in range(steps):
+        if k:
+            x2 = x2 + dt * c2
+            x1 = x1 + dt * (x2 + c1)
+        hist.append(np.concatenate([x1, x2]))
+        j = k - delay_steps
+        if j >= 0:
+            s, y = j * dt, y_of_t(j * dt)
+            x_s = hist[j]
+            e1 = y - x_s[:n]
+            if injection == "position":
+                c1, c2 = 2.0 * K_prime * e1, K_prime**2 * e1
+            else:
+                c1 = K_prime * e1
+                if s_last is not None:
+                    c2 = K_prime * ((y - y_last) / (s - s_last) - x_s[n:])
+            y_last, s_last = y, s
+        out[k] = np.concatenate([x1, x2])
+    return out
+
+
+@pytest.mark.parametrize("injection", ["full_state", "position"])
+@pytest.mark.parametrize("delay_steps", [0, 25])
+def test_high_gain_matches_time_domain_reference(injection, delay_steps):
+    dt, steps = 1e-3, 3000
+    y = lambda t: true_motion(t, 2)[0]  # noqa: E731
+    ref = high_gain_reference(3.0, injection, delay_steps, steps, dt, y)
+    pred = HighGainPredictor("hg", 2, 3.0, injection=injection)
+    pred.reset(0.0, np.zeros(2), np.zeros(2))
+    got = np.zeros((steps, 4))
+    for k in range(steps):
+        t = k * dt
+        pred.advance_to(t, np.zeros(2))
+        if k >= delay_steps:
+            s = (k - delay_steps) * dt
+            pred.correct(t, s, y(s))
+        got[k] = pred.x
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("n", [2, 7])
+def test_controller_command_on_stacked_states_equals_eq_56(n):
+    from cloud_node.controllers import TrackingController
+
+    r = np.random.default_rng(n)
+    ctrl = TrackingController(n, r.uniform(0.05, 2.0, n), 5.0)
+    for _ in range(20):
+        q_d, qd_d, qdd_d, q_hat, qd_hat = r.normal(size=(5, n))
+        u = ctrl.command(np.concatenate([q_d, qd_d]), qdd_d, np.concatenate([q_hat, qd_hat]))
+        np.testing.assert_allclose(u, ctrl(q_d, qd_d, qdd_d, q_hat, qd_hat), rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize("omega,phase", [(0.15, 0.0), ([0.15, 0.4], [0.0, 1.0])])
+def test_trajectory_stacked_equals_the_formula(omega, phase):
+    from cloud_node.trajectory import Sinusoid
+
+    traj = Sinusoid([0.2, 0.1], omega, phase, offset=[0.05, -0.02])
+    out = np.zeros(6)
+    for t in np.linspace(0.0, 60.0, 37):
+        w, p = np.broadcast_to(omega, 2), np.broadcast_to(phase, 2)
+        a, o = np.array([0.2, 0.1]), np.array([0.05, -0.02])
+        want = np.concatenate([o + a * np.sin(w * t + p), a * w * np.cos(w * t + p), -a * w * w * np.sin(w * t + p)])
+        np.testing.assert_allclose(traj.stacked(t, out), want, rtol=1e-13, atol=1e-16)
+        np.testing.assert_allclose(np.concatenate(traj(t)), want, rtol=1e-13, atol=1e-16)
