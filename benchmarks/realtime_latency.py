@@ -14,6 +14,7 @@ scheduled for every joint state is known exactly.  Prints, per joint state seen 
 Targets: overhead p99 <= 1 ms, robot tick jitter p99 <= 0.5 ms at 1 kHz.
 
     .venv/bin/python benchmarks/realtime_latency.py [--duration 10] [--delay 0.02] [--no-recording]
+        [--set realtime.io_priority=45 ...]
 """
 
 from __future__ import annotations
@@ -92,6 +93,8 @@ def main() -> int:
     parser.add_argument("--delay", type=float, default=0.02, help="constant measurement delay the shim schedules [s]")
     parser.add_argument("--no-recording", action="store_true", help="run without the Rerun recording")
     parser.add_argument("--out", default=None, help="keep the run's files here (default: a temporary folder)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
+                        help="another scenario override, e.g. realtime.io_priority=0 (repeatable)")
     parser.add_argument("--udp-count", type=int, default=2000)
     parser.add_argument("--udp-sink", nargs=2, type=int, metavar=("PORT", "COUNT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -100,7 +103,7 @@ def main() -> int:
         return 0
 
     sets = [f"duration_s={args.duration}", "metrics.transient_s=0",
-            f"network.measurement.delay={{kind: constant, value: {args.delay}}}"]
+            f"network.measurement.delay={{kind: constant, value: {args.delay}}}", *args.overrides]
     sc = scenario.load(PAPER, sets)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.out) if args.out else Path(tmp)
@@ -125,6 +128,9 @@ def main() -> int:
     print(f"real-time run: {args.duration:g} s of {PAPER.name}, measurement delay constant {1e3 * args.delay:g} ms, "
           f"recording {'off' if args.no_recording else 'on'}, {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.2f}; verdict {m['verdict']}, exit {code}")
+    rt = sc.realtime
+    print(f"SCHED_FIFO priorities asked for: robot {rt.robot_priority}, shim loop {rt.shim_priority}, "
+          f"zenoh I/O threads {rt.io_priority} (0 = normal scheduling)")
     print(f"joint states seen by the cloud: {len(overhead)}")
     print(f"one-way overhead (age at cloud - scheduled)  {pct(overhead)}")
     print(f"  robot -> shim                              {pct(legs[:, 0])}")

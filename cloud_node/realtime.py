@@ -1,24 +1,28 @@
-"""The cloud process: the lockstep's CloudNode, ticking at ``cloud.rate_hz`` on the robot's time base.
+"""The cloud process: the lockstep's CloudNode, one per robot served, ticking at ``cloud.rate_hz``.
 
-It waits for the robot's epoch, then ticks at t_j = j / rate_hz with
-now = time.time() - epoch.  A cloud that finds the robot's clock already past
-the watchdog timeout is joining (or rejoining, after a crash) a running robot:
-it starts with ``cloud.start(now, None)`` and re-initialises its predictors
-from the next measurement, sending zero torque until then.  The cloud sleeps to
-its deadlines without spinning: its lateness only adds to a delay the
-predictor is there to absorb, and the spare core is the robot's.
+It waits for a robot's epoch, then ticks at t_j = j / rate_hz on the time base
+of the first robot whose epoch arrived, with now = time.time() - epoch for each
+robot (a fleet's robots each keep their own epoch; one robot alone ticks exactly
+on its own grid, as the lockstep runner does).  A robot whose clock is already
+past the watchdog timeout when the cloud learns its epoch is being joined (or
+rejoined, after a crash) mid-run: its node starts with ``cloud.start(now,
+None)`` and re-initialises its predictors from the next measurement, sending
+zero torque until then.  The cloud sleeps to its deadlines without spinning:
+its lateness only adds to a delay the predictor is there to absorb, and the
+spare core is the robots'.
 """
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
 from delaylab import build
 from delaylab.clock import Pacer, RunClock, tune_for_realtime
 from delaylab.messages import JointState
-from delaylab.realtime import END_GRACE_S, EXIT_OK, Process, run_process
+from delaylab.realtime import END_GRACE_S, EXIT_FAILED, EXIT_OK, Member, Process, run_process
 from delaylab.transport import Inbox
 from delaylab.wire import encode
 
@@ -27,89 +31,172 @@ CHECK_EVERY = 50
 EPOCH_CHECK_EVERY = 1000
 
 
-def run(proc: Process) -> int:
-    sc, keys, log = proc.sc, proc.keys, proc.log
-    n = proc.dof
-    cloud = build.make_cloud(sc, n)
-    names = [p.name for p in cloud.predictors]
-    limit = sc.metrics.divergence_limit
-    period = 1.0 / sc.cloud.rate_hz
-    # A sample older than the shortest predictor history cannot be placed on it: stale.
-    max_age = min(getattr(spec, "history_s", math.inf) for spec in (sc.predictor, *sc.shadows))
+class ServedRobot:
+    """One robot's CloudNode with its inboxes, rows and logger; started once its epoch is known."""
 
-    measurements = Inbox()
-    epochs = Inbox(maxlen=8)
-    proc.subscribe_stamped(keys.joint_state, measurements)
-    proc.subscribe_stamped(keys.epoch, epochs)
-    proc.go_live()
-    logger = proc.live_logger(names, cloud.predictor.name)
-    columns = [("t", 0), ("q_desired", n), ("y", n), ("y_t_sample", 0), ("tau_cmd", n), ("lateness", 0)]
-    columns += [(f"{p}_{name}", n) for name in names for p in ("q_hat", "qd_hat")]
-    ticks = proc.rows("", columns)
-    arrivals = proc.rows("arrival", [("t", 0), ("t_tick", 0), ("seq", 0), ("t_sample", 0)])
-    code = proc.await_epoch(epochs)
-    if code is not None:
-        return code
+    def __init__(self, proc: Process, member: Member):
+        sc, n = member.sc, member.dof
+        self.member = member
+        self.cloud = build.make_cloud(sc, n)
+        self.names = [p.name for p in self.cloud.predictors]
+        # A sample older than the shortest predictor history cannot be placed on it: stale.
+        self.max_age = min(getattr(spec, "history_s", math.inf) for spec in (sc.predictor, *sc.shadows))
+        self.end = sc.duration_s + END_GRACE_S
+        self.measurements = Inbox()
+        self.epochs = Inbox(maxlen=8)
+        member.subscribe_stamped(member.keys.joint_state, self.measurements)
+        member.subscribe_stamped(member.keys.epoch, self.epochs)
+        member.go_live()
+        # Flushing costs milliseconds per robot whatever it carries (one send per entity): once a second,
+        # as the robot does, so the viewer lags by up to 1 s.
+        self.logger = proc.live_logger(self.names, self.cloud.predictor.name, flush_interval=1.0, member=member,
+                                       blueprint=bool(proc.sc.fleet))
+        columns = [("t", 0), ("q_desired", n), ("y", n), ("y_t_sample", 0), ("tau_cmd", n), ("lateness", 0)]
+        columns += [(f"{p}_{name}", n) for name in self.names for p in ("q_hat", "qd_hat")]
+        self.ticks = member.rows("", columns)
+        self.arrivals = member.rows("arrival", [("t", 0), ("t_tick", 0), ("seq", 0), ("t_sample", 0)])
+        self.nan_y = np.full(n, np.nan)
+        self.hat_keys = [(f"{attr}_{p.name}", p, attr) for p in self.cloud.predictors for attr in ("q_hat", "qd_hat")]
+        self.offset: float | None = None  # this robot's run time minus the cloud's base run time [s]
+        self.started = self.finished = False  # finished: done with (reached the end, or gave up on)
+        self.completed = False  # reached the end of its run
+        self.ticks_done = 0
 
-    tune_for_realtime()
-    clock = RunClock(proc.epoch_unix_s)
-    now = clock()
-    if now > sc.robot.watchdog.timeout_s:
-        j = math.ceil(now / period)
-        initial = None
-        log.info("joining a running robot at t = %.3f s: predictors start from the next measurement", now)
-    else:
-        j = 0
-        initial = build.initial_predictions(sc, n) if sc.cloud.initialise == "scenario" else None
-    pacer = Pacer(clock, spin_s=0.0)
-    pacer.wait_until(j * period)
-    cloud.start(j * period, initial)
-    proc.status["started_at_t"] = j * period
-    publish = proc.link.publish
-    end = sc.duration_s + END_GRACE_S
-    nan_y = np.full(n, np.nan)
-    hat_keys = [(f"{attr}_{p.name}", p, attr) for p in cloud.predictors for attr in ("q_hat", "qd_hat")]
-    overruns = 0
-    ticks_done = 0
-    finished = False
-    while not proc.stop.is_set():
-        deadline = j * period
-        if deadline > end:
-            finished = True
-            break
-        now = pacer.wait_until(deadline)
-        items = measurements.drain()
+    def learn_epoch(self, epoch_unix_s: float, base_epoch_unix_s: float) -> None:
+        self.member.set_epoch(epoch_unix_s)
+        self.offset = base_epoch_unix_s - epoch_unix_s
+
+    def start(self, now: float) -> None:
+        """Start at this robot's run time ``now``: from the scenario's guess at t = 0, from data when joining late."""
+        sc, log = self.member.sc, self.member.log
+        if now > sc.robot.watchdog.timeout_s:
+            initial = None
+            log.info("joining a running robot at t = %.3f s: predictors start from the next measurement", now)
+        else:
+            n = self.member.dof
+            initial = build.initial_predictions(sc, n) if sc.cloud.initialise == "scenario" else None
+        self.cloud.start(now, initial)
+        self.member.status["started_at_t"] = now
+        self.started = True
+
+    def tick(self, now: float, lateness: float, publish) -> None:
+        """Measurements in, one CloudNode tick, the command out, rows and the recording written."""
+        member, cloud = self.member, self.cloud
+        items = self.measurements.drain()
         inbox = []
         if items:
-            for t_arrival, m, _ in proc.accept(items, JointState, now, max_age):
-                arrivals.add(t_arrival, now, m.seq, m.t_sample)
+            for t_arrival, m, _ in member.accept(items, JointState, now, self.max_age):
+                self.arrivals.add(t_arrival, now, m.seq, m.t_sample)
                 inbox.append(m)
         for c in cloud.tick(now, inbox):
-            publish(keys.torque_raw, encode(c))
+            publish(member.keys.torque_raw, encode(c))
         held = cloud.receiver.held
-        y, y_t = (nan_y, np.nan) if held is None else (held.q, held.t_sample)
-        ticks.add(now, cloud.q_d, y, y_t, cloud.u, now - deadline,
-                  *(v for p in cloud.predictors for v in (p.q_hat, p.qd_hat)))
-        logger.log_tick(now, q_desired=cloud.q_d, y=y, tau_cmd=cloud.u, effective_delay=now - y_t,
-                        **{key: getattr(p, attr) for key, p, attr in hat_keys})
-        ticks_done += 1
-        if ticks_done % CHECK_EVERY == 0:
+        y, y_t = (self.nan_y, np.nan) if held is None else (held.q, held.t_sample)
+        self.ticks.add(now, cloud.q_d, y, y_t, cloud.u, lateness,
+                       *(v for p in cloud.predictors for v in (p.q_hat, p.qd_hat)))
+        self.logger.log_tick(now, q_desired=cloud.q_d, y=y, tau_cmd=cloud.u, effective_delay=now - y_t,
+                             **{key: getattr(p, attr) for key, p, attr in self.hat_keys})
+        self.ticks_done += 1
+        if self.ticks_done % CHECK_EVERY == 0:
+            limit = member.sc.metrics.divergence_limit
             for p in [s for s in cloud.shadows if s.name not in cloud.retired]:
                 if not ((np.abs(p.q_hat) <= limit).all() and (np.abs(p.qd_hat) <= limit).all()):
                     cloud.retire(p.name, now)
-                    log.warning("shadow %s diverged at t = %.3f s: retired", p.name, now)
-        if ticks_done % EPOCH_CHECK_EVERY == 0:
-            proc.check_epoch(epochs)
+                    member.log.warning("shadow %s diverged at t = %.3f s: retired", p.name, now)
+        if self.ticks_done % EPOCH_CHECK_EVERY == 0:
+            member.check_epoch(self.epochs)
+
+    def finish(self, overruns: int) -> None:
+        cloud = self.cloud
+        self.member.status.update(completed=self.completed, ticks=self.ticks_done, retired=cloud.retired,
+                                  counters={"receiver": cloud.receiver.counters(), "overruns": overruns,
+                                            "published": cloud.seq + 1})
+        self.member.log.info("cloud done: %d ticks, %d overruns, receiver %s", self.ticks_done, overruns,
+                             cloud.receiver.counters())
+
+
+def _first_epoch(proc: Process, robots: list[ServedRobot]) -> tuple[ServedRobot, float] | None:
+    """Wait for the first epoch any robot announces, up to the startup timeout; None on timeout or a stop."""
+    for r in robots:
+        r.member.log.info("waiting for the robot's epoch on %s", r.member.keys.epoch)
+    deadline = time.monotonic() + proc.rt.startup_timeout_s
+    while not proc.stop.is_set() and time.monotonic() < deadline:
+        for r in robots:
+            epochs = r.member.epochs(r.epochs)
+            if epochs:
+                return r, epochs[0]
+        proc.stop.wait(0.01)
+    return None
+
+
+def run(proc: Process) -> int:
+    robots = [ServedRobot(proc, m) for m in proc.members]
+    period = 1.0 / proc.sc.cloud.rate_hz  # the fleet shares it (scenario.FLEET_SHARED)
+    first = _first_epoch(proc, robots)
+    if first is None:
+        if proc.stop.is_set():
+            return EXIT_OK
+        proc.log.error("no epoch from %s within %.0f s", ", ".join(m.id for m in proc.members),
+                       proc.rt.startup_timeout_s)
+        return EXIT_FAILED
+    leader, base_epoch = first
+    leader.learn_epoch(base_epoch, base_epoch)
+
+    tune_for_realtime()
+    refused = proc.link.raise_io_priority(proc.rt.io_priority)
+    if refused:
+        proc.log.info("%s: zenoh I/O threads under normal scheduling", refused)
+    for m in proc.members:
+        m.status["io_fifo_priority"] = 0 if refused else proc.rt.io_priority
+    clock = RunClock(base_epoch)
+    now = clock()
+    # A robot already running is joined at the next tick; otherwise the first tick is at its t = 0.
+    j = math.ceil(now / period) if now > leader.member.sc.robot.watchdog.timeout_s else 0
+    pacer = Pacer(clock, spin_s=0.0)
+    publish = proc.link.publish
+    epoch_given_up = time.monotonic() + proc.rt.startup_timeout_s
+    overruns = 0
+    while not proc.stop.is_set():
+        deadline = j * period
+        now = pacer.wait_until(deadline)
+        lateness = now - deadline
+        waiting = False
+        for r in robots:
+            if r.finished:
+                continue
+            if r.offset is None:
+                epochs = r.member.epochs(r.epochs)
+                if epochs:
+                    r.learn_epoch(epochs[0], base_epoch)
+                elif time.monotonic() < epoch_given_up:
+                    waiting = True
+                    continue
+                else:
+                    r.member.log.error("no epoch from robot %s within %.0f s", r.member.id,
+                                       proc.rt.startup_timeout_s)
+                    r.finished = True
+                    r.member.status["error"] = "no epoch"
+                    continue
+            t = now + r.offset
+            if t > r.end:
+                r.finished = r.completed = True
+                continue
+            if not r.started:
+                if t < 0.0:
+                    waiting = True
+                    continue
+                r.start(t)
+            r.tick(t, lateness, publish)
+        if not waiting and all(r.finished for r in robots):
+            break
         j += 1
         late = clock() - j * period
         if late > period:
             j += math.floor(late / period)  # skip to the latest tick that is due, as a late process must
             overruns += 1
-    proc.status.update(completed=finished, ticks=ticks_done, retired=cloud.retired,
-                       counters={"receiver": cloud.receiver.counters(), "overruns": overruns,
-                                 "published": cloud.seq + 1})
-    log.info("cloud done: %d ticks, %d overruns, receiver %s", ticks_done, overruns, cloud.receiver.counters())
-    return EXIT_OK
+    for r in robots:
+        r.finish(overruns)
+    return EXIT_OK if all(r.started for r in robots) or proc.stop.is_set() else EXIT_FAILED
 
 
 def main(argv: list[str] | None = None) -> int:

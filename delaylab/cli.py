@@ -111,6 +111,8 @@ def write_outputs(out: Path, metrics: dict, ts: dict) -> None:
 
 def cmd_run(args) -> int:
     sc = scenario_mod.load(args.scenario, args.overrides)
+    if sc.fleet:
+        return _run_fleet(sc, args)
     from delaylab import lockstep
 
     result = lockstep.run(sc)
@@ -124,6 +126,18 @@ def cmd_run(args) -> int:
         print(summary(result.metrics))
         print(f"  wrote {', '.join(str(w) for w in wrote)}")
     return EXIT_OK if result.metrics["verdict"] == "ok" else EXIT_FAILED
+
+
+def _run_fleet(sc, args) -> int:
+    from delaylab import fleet
+
+    out = Path(args.out) if args.out else Path("runs") / sc.name
+    metrics = fleet.run_lockstep(sc, out, recording=not args.no_recording, viewer=args.viewer)
+    if not args.quiet:
+        print(fleet.summary(metrics))
+        print(f"  wrote {out}/metrics.json and, per robot, {out}/<robot>/metrics.json, timeseries.npz"
+              + ("" if args.no_recording else f"; {out}/recording.rrd"))
+    return EXIT_OK if metrics["verdict"] == "ok" else EXIT_FAILED
 
 
 def cmd_up(args) -> int:

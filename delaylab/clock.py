@@ -37,10 +37,17 @@ def tune_for_realtime(switch_interval_s: float = SWITCH_INTERVAL_S, fifo_priorit
         except (OSError, AttributeError):
             pass
     if fifo_priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
-        except (OSError, AttributeError) as exc:
-            return f"SCHED_FIFO {fifo_priority} refused: {exc}"
+        return set_fifo_priority([0], fifo_priority)
+    return None
+
+
+def set_fifo_priority(thread_ids: list[int], priority: int) -> str | None:
+    """Put the given native threads in SCHED_FIFO ``priority``; why it failed (needs root or CAP_SYS_NICE), or None."""
+    try:
+        for tid in thread_ids:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return f"SCHED_FIFO {priority} refused: {exc}"
     return None
 
 

@@ -80,11 +80,15 @@ def run(sc: Scenario) -> RunResult:
     cloud.start(0.0, build.initial_predictions(sc, n) if sc.cloud.initialise == "scenario" else None)
 
     counts = {name: [] for name in ("measurement", "command")}
+    # The held measurement changes only when the cloud takes a new one: (first step, message) per change,
+    # written into Y and Y_T once the loop is done.
+    held_from = []
+    held = None
+    receiver = cloud.receiver
     diverged_at = None
     last_check = 0
     k = 0
-    for k in range(steps):
-        now = t[k]
+    for k, now in enumerate(t.tolist()):
         if k % every == 0:
             for c in cloud.tick(now, meas.deliver(now)):
                 cmd.send(c, now)
@@ -92,10 +96,9 @@ def run(sc: Scenario) -> RunResult:
         QD[k] = qvel
         QDES[k] = cloud.q_d
         TAU_CMD[k] = cloud.u
-        held = cloud.receiver.held
-        if held is not None:
-            Y[k] = held.q
-            Y_T[k] = held.t_sample
+        if receiver.held is not held:
+            held = receiver.held
+            held_from.append((k, held))
         for xh, x in rows:
             xh[k] = x
         for m in robot.tick(now, cmd.deliver(now)):
@@ -110,6 +113,9 @@ def run(sc: Scenario) -> RunResult:
                 break
     else:
         diverged_at = _check(t, Q, QD, QH, QDH, cloud, last_check, steps, limit)
+    for (k0, msg), (k1, _) in zip(held_from, [*held_from[1:], (k + 1, None)]):
+        Y[k0:k1] = msg.q
+        Y_T[k0:k1] = msg.t_sample
     wall = time.perf_counter() - wall0
 
     end = steps if diverged_at is None else k + 1
@@ -142,6 +148,8 @@ def run(sc: Scenario) -> RunResult:
 
 def _exceeds(block: np.ndarray, limit: float) -> int | None:
     """Index of the first row with a non-finite value or a magnitude over the limit, else None."""
+    if np.abs(block).max() <= limit:  # the usual case in one reduction; NaN fails the test and is searched below
+        return None
     bad = ~(np.abs(block) <= limit).all(axis=1)
     return int(np.argmax(bad)) if bad.any() else None
 
@@ -175,8 +183,12 @@ def arm_poses(plant, ts: dict, in_loop: str, stride: int) -> dict:
 
 
 def record(result: RunResult, sc: Scenario, *, save=None, viewer=None, recording_id: str | None = None,
-           pose_rate_hz: float = 50.0) -> None:
-    """Write the run to one Rerun recording (file and/or viewer), batched with send_columns."""
+           pose_rate_hz: float = 50.0, prefix: str = "", fleet_layout=None) -> None:
+    """Write the run to one Rerun recording (file and/or viewer), batched with send_columns.
+
+    A fleet's robots each write theirs under ``prefix`` (``robots/<id>/``) with one recording id;
+    the one given ``fleet_layout`` (``(prefix, dof, joint names)`` per robot) sends the tabbed layout.
+    """
     import uuid
 
     from delaylab import telemetry
@@ -192,6 +204,10 @@ def record(result: RunResult, sc: Scenario, *, save=None, viewer=None, recording
     ee = arm_poses(plant, {"t": ts["t"], "q": ts["q_desired"], f"q_hat_{cloud.predictor.name}": ts["q_desired"],
                            "y": ts["q_desired"]}, cloud.predictor.name, stride)["true"][:, -1]
     joint_names = plant.joint_names
-    telemetry.send_blueprint(rec, plant.dof, names, joint_names=joint_names)
-    telemetry.log_run(rec, ts, names, cloud.predictor.name, poses=poses, ee_desired=ee, joint_names=joint_names)
+    if not prefix:
+        telemetry.send_blueprint(rec, plant.dof, names, joint_names=joint_names)
+    elif fleet_layout is not None:
+        telemetry.send_fleet_blueprint(rec, fleet_layout, names)
+    telemetry.log_run(rec, ts, names, cloud.predictor.name, poses=poses, ee_desired=ee, joint_names=joint_names,
+                      prefix=prefix)
     telemetry.close_recording(rec)

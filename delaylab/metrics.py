@@ -71,6 +71,7 @@ def compute_metrics(sc: Scenario, ts: dict, counters: dict, *, in_loop: str, sha
     inloop = in_loop
     m = {
         "scenario": sc.name,
+        "robot_id": sc.robot.id,
         "seed": sc.seed,
         "verdict": "ok",
         "diverged_at_s": diverged_at,

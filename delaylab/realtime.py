@@ -197,6 +197,9 @@ def process_parser(prog: str, description: str) -> argparse.ArgumentParser:
                    help="override a scenario field (repeatable)")
     p.add_argument("--out", default=None, help="folder for this process's files (default: runs/<scenario>-rt)")
     p.add_argument("--run-id", default=None, help="Rerun recording id shared by the run's processes")
+    p.add_argument("--robot", dest="robots", action="append", default=[], metavar="ID",
+                   help="with a fleet: the robot to step (robot process), or a robot to serve (shim, cloud; "
+                   "repeatable, default all)")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="a peer or router (repeatable)")
     p.add_argument("--mode", choices=["peer", "client"], default=None, help="zenoh mode (default: peer, or the config file's)")
@@ -228,35 +231,35 @@ def scenario_robot_shape(sc) -> tuple[int, list[str]]:
     return plant.dof, plant.joint_names
 
 
-class Process:
-    """One real-time participant: scenario, link, liveliness, epoch, drops, recording and files.
+def member_folder(out: Path, sc, member) -> Path:
+    """Where a robot's files go: the run folder itself, or ``<out>/<robot id>`` when the scenario has a fleet."""
+    return out / member.robot.id if sc.fleet else out
 
-    Use :func:`run_process`, which opens it, runs a body and always closes it,
-    so a process stopped by SIGTERM or SIGINT, or one that crashes, still
-    leaves its rows, npz, status and recording behind.
+
+class Member:
+    """One robot a process serves: its scenario, namespace, epoch, drops, status and files.
+
+    A robot process has one; the shim and the cloud have one per robot of the
+    fleet (all of them, or those named with ``--robot``), each writing into the
+    robot's own folder the same files a single-robot run writes.
     """
 
-    def __init__(self, role: str, args: argparse.Namespace):
-        self.role = role
-        self.args = args
-        self.sc = scenario_mod.load(args.scenario, args.overrides)
-        self.rt: RealtimeSpec = self.sc.realtime
-        self.dof, self.joint_names = scenario_robot_shape(self.sc)
+    def __init__(self, proc: "Process", sc, out: Path):
         from delaylab.transport import key_expressions
 
-        self.keys = key_expressions(self.sc.robot.id)
-        self.out = Path(args.out) if args.out else Path("runs") / f"{self.sc.name}-rt"
-        self.run_id = args.run_id or f"{self.sc.name}-{uuid.uuid4().hex[:12]}"
-        self.log = logging.getLogger(role)
-        self.stop = threading.Event()
+        self.proc = proc
+        self.sc = sc
+        self.id = sc.robot.id
+        self.keys = key_expressions(self.id)
+        self.dof, self.joint_names = scenario_robot_shape(sc)
+        self.out = out
+        self.prefix = f"robots/{self.id}/" if proc.sc.fleet else ""  # recording entity-path prefix
+        self.log = logging.getLogger(proc.role if not proc.sc.fleet else f"{proc.role}[{self.id}]")
         self.drops = Drops(self.log)
         self.epoch_unix_s: float | None = None
-        self.status: dict = {"role": role, "pid": os.getpid(), "robot_id": self.sc.robot.id,
-                             "run_id": self.run_id, "completed": False, "peer_events": []}
-        self.link = None
-        self.rec = None
-        self.logger = None
-        self.stem = None
+        self.status: dict = {"role": proc.role, "pid": os.getpid(), "robot_id": self.id, "run_id": proc.run_id,
+                             "completed": False, "peer_events": []}
+        self.stem: str | None = None
         self._rows: dict[str, RowLog] = {}
         self._alive: set[str] = set()
         self._alive_changed = threading.Condition()
@@ -264,63 +267,17 @@ class Process:
     def run_time(self) -> float | None:
         return None if self.epoch_unix_s is None else time.time() - self.epoch_unix_s
 
-    # -- lifecycle
-
     def open(self) -> None:
-        from delaylab.transport import make_config
-
-        config_file = self.args.zenoh_config
-        if config_file is None and self.rt.zenoh_config is not None:
-            config_file = self.sc.resolve(self.rt.zenoh_config)
-        keep = None if config_file is not None else []  # endpoints not given: the file's, else none
-        config = make_config(mode=self.args.mode, listen=self.args.listen or keep, connect=self.args.connect or keep,
-                             config_file=config_file)
-        self.status.update(mode=self.args.mode, listen=self.args.listen, connect=self.args.connect,
-                           zenoh_config=None if config_file is None else str(config_file))
-        self.stem = claim_stem(self.out, self.role)
-        for signum in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(signum, self._on_signal)
-        self.link = self._open_link(config)
+        self.stem = claim_stem(self.out, self.proc.role)
         self.write_status()
-        self.log.info("%s %s up as %s (zenoh %s), files %s/%s.*", self.role, self.sc.robot.id, self.stem,
-                      self.link.zid, self.out, self.stem)
-
-    def _open_link(self, config):
-        """Open the session, retrying for ``startup_timeout_s``: in client mode the router may not be up yet."""
-        from delaylab.transport import Link
-
-        deadline = time.monotonic() + self.rt.startup_timeout_s
-        while True:
-            try:
-                return Link(config).open()
-            except ConnectionError as exc:
-                if time.monotonic() > deadline or self.stop.is_set():
-                    raise
-                self.log.warning("%s: retrying", exc)
-                self.stop.wait(0.5)
-
-    def _on_signal(self, signum, frame) -> None:
-        if not self.stop.is_set():
-            self.log.info("%s: stopping", signal.Signals(signum).name)
-            self.status["stopped_by"] = signal.Signals(signum).name
-        self.stop.set()
 
     def close(self) -> None:
-        """Undo :meth:`open`: drops warned, rows to npz, status written, recording flushed, link closed."""
         self.drops.warn()
         self.status["drops"] = dict(self.drops.counts)
         self.status["closed_at_t"] = self.run_time()
         self.status["cpu_s"] = time.process_time()
-        if self.link is not None:
-            self.link.close()
         self._write_npz()
         self.write_status()
-        if self.logger is not None:
-            self.logger.close()
-        if self.rec is not None:
-            from delaylab import telemetry
-
-            telemetry.close_recording(self.rec, timeout=3.0)
 
     def write_status(self) -> None:
         if self.stem is None:
@@ -330,10 +287,8 @@ class Process:
         tmp.write_text(json.dumps(self.status, indent=2, default=float) + "\n")
         tmp.replace(path)
 
-    # -- files and recording
-
     def rows(self, name: str, columns: Sequence[tuple[str, int]]) -> RowLog:
-        """A crash-safe row log, saved into this process's npz at exit (``name`` prefixes its keys, '' for none)."""
+        """A crash-safe row log, saved into this member's npz at exit (``name`` prefixes its keys, '' for none)."""
         suffix = f".{name}" if name else ""
         log_ = RowLog(self.out / f"{self.stem}{suffix}.rows", columns)
         self._rows[name] = log_
@@ -347,35 +302,30 @@ class Process:
         rows_to_npz(self.out, self.stem, {f"status_{k}": np.array(json.dumps(v)) for k, v in self.status.items()
                                           if k in ("channels", "counters")})
 
-    def live_logger(self, predictor_names: Sequence[str] = (), in_loop: str | None = None, blueprint: bool = False,
+    def live_logger(self, predictor_names: Sequence[str] = (), in_loop: str | None = None,
                     flush_interval: float = 0.2):
-        """A decimated Rerun logger on the run's recording id, or a no-op one with ``--no-recording``.
+        """A decimated Rerun logger for this robot on the process's recording (a no-op one without recording).
 
         Each flush costs a few milliseconds, whatever it carries, in the calling
         thread: a loop that must not stall flushes rarely (the viewer lags by that).
         """
         from delaylab import telemetry
 
-        if not self.args.no_recording:
-            self.rec = telemetry.open_recording("delaylab", self.run_id, save=self.out / f"{self.stem}.rrd",
-                                                viewer=self.args.viewer)
-            if blueprint:
-                telemetry.send_blueprint(self.rec, self.dof, list(predictor_names), joint_names=self.joint_names)
-        self.logger = telemetry.live_logger(self.rec, rate_hz=self.rt.log_rate_hz, flush_interval=flush_interval,
-                                            joint_names=self.joint_names, predictor_names=predictor_names,
-                                            in_loop=in_loop)
-        return self.logger
+        return telemetry.live_logger(self.proc.rec, rate_hz=self.proc.rt.log_rate_hz, flush_interval=flush_interval,
+                                     joint_names=self.joint_names, predictor_names=predictor_names,
+                                     in_loop=in_loop, prefix=self.prefix)
 
     # -- liveliness and epoch
 
     def go_live(self) -> None:
         """Watch the other participants of this robot, then announce this one."""
-        self.link.watch_liveliness(self.keys.alive_any, self._on_peer)
-        self.link.declare_liveliness(self.keys.alive(self.role))
+        link = self.proc.link
+        link.watch_liveliness(self.keys.alive_any, self._on_peer)
+        link.declare_liveliness(self.keys.alive(self.proc.role))
 
     def _on_peer(self, key: str, alive: bool) -> None:
         role = key.rsplit("/", 1)[-1]
-        if role == self.role:
+        if role == self.proc.role:
             return
         t = self.run_time()
         when = "" if t is None else f" at t = {t:.3f} s"
@@ -394,26 +344,20 @@ class Process:
         with self._alive_changed:
             while not wanted <= self._alive:
                 left = deadline - time.monotonic()
-                if left <= 0 or self.stop.is_set():
+                if left <= 0 or self.proc.stop.is_set():
                     return False
                 self._alive_changed.wait(min(left, 0.1))
         return True
 
     def subscribe_stamped(self, key: str, inbox, tag=None) -> None:
-        """Put ``(time.time() at arrival, payload)`` (and ``tag``, if given) in the inbox, stamped on zenoh's thread."""
-        now = time.time
-        put = inbox.put
-        if tag is None:
-            self.link.subscribe(key, lambda payload: put((now(), payload)))
-        else:
-            self.link.subscribe(key, lambda payload: put((now(), payload, tag)))
+        self.proc.subscribe_stamped(key, inbox, tag)
 
-    def _epochs(self, inbox) -> list[float]:
+    def epochs(self, inbox) -> list[float]:
         """The epochs in the robot's announcements received so far; anything else on the key is a counted drop."""
         found = []
         for _, payload in inbox.drain():
             try:
-                msg = wire.decode(payload, expected_robot_id=self.sc.robot.id)
+                msg = wire.decode(payload, expected_robot_id=self.id)
             except wire.WireError as exc:
                 self.drops.add(exc.reason, f"epoch key: {exc}")
                 continue
@@ -422,27 +366,6 @@ class Process:
             else:
                 self.drops.add("kind", f"{type(msg).__name__} on the epoch key")
         return found
-
-    def wait_epoch(self, inbox) -> bool:
-        """Block until the robot's epoch arrives (True), or the startup timeout or a stop (False)."""
-        self.log.info("waiting for the robot's epoch on %s", self.keys.epoch)
-        deadline = time.monotonic() + self.rt.startup_timeout_s
-        while not self.stop.is_set() and time.monotonic() < deadline:
-            if inbox.wait(0.1):
-                epochs = self._epochs(inbox)
-                if epochs:
-                    self.set_epoch(epochs[0])
-                    return True
-        return False
-
-    def await_epoch(self, inbox) -> int | None:
-        """``wait_epoch`` for the shim and the cloud: None once the epoch is in, else the exit code to return."""
-        if self.wait_epoch(inbox):
-            return None
-        if self.stop.is_set():
-            return EXIT_OK
-        self.log.error("no epoch from robot %s within %.0f s", self.sc.robot.id, self.rt.startup_timeout_s)
-        return EXIT_FAILED
 
     def set_epoch(self, epoch_unix_s: float) -> None:
         self.epoch_unix_s = float(epoch_unix_s)
@@ -453,15 +376,179 @@ class Process:
 
     def check_epoch(self, inbox) -> None:
         """Warn (once per new value) if the robot announces a different epoch: times would no longer agree."""
-        for epoch in self._epochs(inbox):
+        for epoch in self.epochs(inbox):
             if abs(epoch - self.epoch_unix_s) > 1e-3 and self.status.get("foreign_epoch") != epoch:
                 self.log.warning("robot announced another epoch %.6f (ours %.6f): was it restarted? keeping ours",
                                  epoch, self.epoch_unix_s)
                 self.status["foreign_epoch"] = epoch
 
     def accept(self, items, kind: type, now: float, max_age_s: float = math.inf) -> list[tuple[float, object, bytes]]:
-        return accept(items, kind, self.sc.robot.id, self.dof, now, self.epoch_unix_s,
-                      self.rt.future_tolerance_s, self.drops, max_age_s)
+        return accept(items, kind, self.id, self.dof, now, self.epoch_unix_s,
+                      self.proc.rt.future_tolerance_s, self.drops, max_age_s)
+
+
+class Process:
+    """One real-time participant: scenario, link, recording, and the :class:`Member` robots it serves.
+
+    Use :func:`run_process`, which opens it, runs a body and always closes it,
+    so a process stopped by SIGTERM or SIGINT, or one that crashes, still
+    leaves its rows, npz, status and recording behind.  A process serving
+    several robots (a fleet's shim or cloud) also writes ``<out>/<role>.json``
+    with what it served, and its recording goes to ``<out>/<role>.rrd``.
+    """
+
+    def __init__(self, role: str, args: argparse.Namespace):
+        self.role = role
+        self.args = args
+        self.sc = scenario_mod.load(args.scenario, args.overrides)
+        self.rt: RealtimeSpec = self.sc.realtime
+        self.out = Path(args.out) if args.out else Path("runs") / f"{self.sc.name}-rt"
+        self.run_id = args.run_id or f"{self.sc.name}-{uuid.uuid4().hex[:12]}"
+        self.log = logging.getLogger(role)
+        self.stop = threading.Event()
+        all_members = scenario_mod.fleet_members(self.sc)
+        wanted = list(getattr(args, "robots", None) or [])
+        ids = [m.robot.id for m in all_members]
+        unknown = [r for r in wanted if r not in ids]
+        if unknown:
+            raise scenario_mod.ScenarioError(f"--robot {unknown[0]}: not a robot of this scenario; robots: "
+                                             f"{', '.join(ids)}")
+        chosen = [m for m in all_members if not wanted or m.robot.id in wanted]
+        if role == "robot" and len(chosen) != 1:
+            raise scenario_mod.ScenarioError(f"a robot process steps one robot: name it with --robot "
+                                             f"(one of {', '.join(ids)})")
+        self.members = [Member(self, m, member_folder(self.out, self.sc, m)) for m in chosen]
+        self.multi = bool(self.sc.fleet) and role != "robot"  # serves a fleet: has process-level files too
+        if self.multi:
+            self.status: dict = {"role": role, "pid": os.getpid(), "run_id": self.run_id,
+                                 "robots": [m.id for m in self.members], "completed": False}
+        else:
+            self.status = self.member.status  # one robot: its status is the process's
+        self.stem: str | None = None  # of the process-level files (a fleet's shim and cloud only)
+        self.link = None
+        self.rec = None
+        self._loggers: list = []
+
+    @property
+    def member(self) -> Member:
+        """The one robot of a process that serves one."""
+        if len(self.members) != 1:
+            raise RuntimeError(f"{self.role} serves {len(self.members)} robots, not one")
+        return self.members[0]
+
+    # -- lifecycle
+
+    def open(self) -> None:
+        from delaylab.transport import make_config
+
+        config_file = self.args.zenoh_config
+        if config_file is None and self.rt.zenoh_config is not None:
+            config_file = self.sc.resolve(self.rt.zenoh_config)
+        keep = None if config_file is not None else []  # endpoints not given: the file's, else none
+        config = make_config(mode=self.args.mode, listen=self.args.listen or keep, connect=self.args.connect or keep,
+                             config_file=config_file)
+        transport = dict(mode=self.args.mode, listen=self.args.listen, connect=self.args.connect,
+                         zenoh_config=None if config_file is None else str(config_file))
+        self.status.update(transport)
+        for m in self.members:
+            m.status.update(transport)
+        if self.multi:
+            self.stem = claim_stem(self.out, self.role)
+        for m in self.members:
+            m.open()
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(signum, self._on_signal)
+        self.link = self._open_link(config)
+        self.write_status()
+        for m in self.members:
+            m.write_status()
+        self.log.info("%s for %s up (zenoh %s), files in %s", self.role, ", ".join(m.id for m in self.members),
+                      self.link.zid, self.out)
+
+    def _open_link(self, config):
+        """Open the session, retrying for ``startup_timeout_s``: in client mode the router may not be up yet."""
+        from delaylab.transport import Link
+
+        deadline = time.monotonic() + self.rt.startup_timeout_s
+        while True:
+            try:
+                return Link(config).open()
+            except ConnectionError as exc:
+                if time.monotonic() > deadline or self.stop.is_set():
+                    raise
+                self.log.warning("%s: retrying", exc)
+                self.stop.wait(0.5)
+
+    def _on_signal(self, signum, frame) -> None:
+        if not self.stop.is_set():
+            self.log.info("%s: stopping", signal.Signals(signum).name)
+            for m in self.members:
+                m.status["stopped_by"] = signal.Signals(signum).name
+            self.status["stopped_by"] = signal.Signals(signum).name
+        self.stop.set()
+
+    def close(self) -> None:
+        """Undo :meth:`open`: drops warned, rows to npz, status written, recording flushed, link closed."""
+        if self.link is not None:
+            self.link.close()
+        for m in self.members:
+            m.close()
+        if self.multi:
+            self.status["completed"] = all(m.status.get("completed") for m in self.members)
+            self.status["cpu_s"] = time.process_time()
+            self.write_status()
+        for logger in self._loggers:
+            logger.close()
+        if self.rec is not None:
+            from delaylab import telemetry
+
+            telemetry.close_recording(self.rec, timeout=3.0)
+
+    def write_status(self) -> None:
+        if self.stem is None:
+            return
+        path = self.out / f"{self.stem}.json"
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(self.status, indent=2, default=float) + "\n")
+        tmp.replace(path)
+
+    # -- recording
+
+    def open_recording(self, blueprint: bool = False) -> None:
+        """Open this process's part of the run's Rerun recording (nothing with ``--no-recording``, or if open).
+
+        ``blueprint``: also send the run's layout (a fleet's gets one tab per robot).
+        """
+        from delaylab import telemetry
+
+        if self.args.no_recording or self.rec is not None:
+            return
+        save = self.out / f"{self.stem}.rrd" if self.multi else self.member.out / f"{self.member.stem}.rrd"
+        self.rec = telemetry.open_recording("delaylab", self.run_id, save=save, viewer=self.args.viewer)
+        if blueprint:
+            names = [self.sc.predictor.name] + [s.name for s in self.sc.shadows]
+            if self.sc.fleet:
+                telemetry.send_fleet_blueprint(self.rec, [(m.prefix, m.dof, m.joint_names) for m in self.members],
+                                               names)
+            else:
+                telemetry.send_blueprint(self.rec, self.member.dof, names, joint_names=self.member.joint_names)
+
+    def live_logger(self, predictor_names: Sequence[str] = (), in_loop: str | None = None,
+                    flush_interval: float = 0.2, member: Member | None = None, blueprint: bool = False):
+        """A live logger for ``member`` (default: the only one), opening the recording first if need be."""
+        self.open_recording(blueprint)
+        logger = (member or self.member).live_logger(predictor_names, in_loop, flush_interval)
+        self._loggers.append(logger)
+        return logger
+
+    def subscribe_stamped(self, key: str, inbox, tag=None) -> None:
+        """Put ``(time.time() at arrival, payload)`` (and ``tag``, if given) in the inbox, stamped on zenoh's thread."""
+        now = time.time
+        put = inbox.put
+        if tag is None:
+            self.link.subscribe(key, lambda payload: put((now(), payload)))
+        else:
+            self.link.subscribe(key, lambda payload: put((now(), payload, tag)))
 
 
 def setup_logging(quiet: bool) -> None:
@@ -477,7 +564,7 @@ def run_process(role: str, prog: str, description: str, body: Callable[[Process]
     logger = logging.getLogger(role)
     try:
         proc = Process(role, args)
-    except scenario_mod.ScenarioError as exc:
+    except (scenario_mod.ScenarioError, ValueError) as exc:
         logger.error("%s", exc)
         return EXIT_BAD_INPUT
     try:
@@ -490,6 +577,8 @@ def run_process(role: str, prog: str, description: str, body: Callable[[Process]
             return body(proc)
         except Exception as exc:
             logger.exception("crashed")
+            for m in proc.members:
+                m.status["error"] = f"{type(exc).__name__}: {exc}"
             proc.status["error"] = f"{type(exc).__name__}: {exc}"
             return EXIT_FAILED
     finally:
@@ -690,12 +779,13 @@ _OUTPUTS = re.compile(r"(robot|shim|cloud|router)(-\d+)?(\.[a-z]+)?\.(json|rows|
                       r"|metrics\.json|timeseries\.npz|recording\.rrd")
 
 
-def clear_outputs(out: Path) -> None:
-    """Remove a previous run's files from ``out`` (only names a run writes), so merging never mixes two runs."""
-    if out.is_dir():
-        for path in out.iterdir():
-            if path.is_file() and _OUTPUTS.fullmatch(path.name):
-                path.unlink()
+def clear_outputs(out: Path, robot_ids: Iterable[str] = ()) -> None:
+    """Remove a previous run's files from ``out`` and its robots' folders (only names a run writes), so merging never mixes two runs."""
+    for folder in (out, *(out / rid for rid in robot_ids)):
+        if folder.is_dir():
+            for path in folder.iterdir():
+                if path.is_file() and _OUTPUTS.fullmatch(path.name):
+                    path.unlink()
 
 
 class Child:
@@ -759,34 +849,46 @@ def stop_children(children: Sequence[Child], grace_s: float) -> None:
         child.finish()
 
 
-def endpoints(rt: RealtimeSpec, ports: dict[str, int]) -> dict[str, list[str]]:
-    """Per role, the command-line flags that wire it into the run's topology."""
+def endpoints(rt: RealtimeSpec, ports: dict[str, int], names: Sequence[str] = ROLES) -> dict[str, list[str]]:
+    """Per participant, the command-line flags that wire it into the run's topology (a full mesh, or a router)."""
     host_listen, host_connect = ("127.0.0.1", "localhost") if rt.protocol == "tls" else ("127.0.0.1", "127.0.0.1")
     proto = rt.protocol
     if rt.transport == "router":
         router = f"{proto}/{host_connect}:{ports['router']}"
-        return {role: ["--mode", "client", "--connect", router] for role in ROLES}
+        return {name: ["--mode", "client", "--connect", router] for name in names}
     flags = {}
-    for role in ROLES:
-        flags[role] = ["--listen", f"{proto}/{host_listen}:{ports[role]}"]
-        for other in ROLES:
-            if other != role:
-                flags[role] += ["--connect", f"{proto}/{host_connect}:{ports[other]}"]
+    for name in names:
+        flags[name] = ["--listen", f"{proto}/{host_listen}:{ports[name]}"]
+        for other in names:
+            if other != name:
+                flags[name] += ["--connect", f"{proto}/{host_connect}:{ports[other]}"]
     return flags
 
 
 MODULES = {"robot": "robot_node", "shim": "delaylab.shim", "cloud": "cloud_node"}
 
 
+def participants(sc) -> list[tuple[str, str | None]]:
+    """``(role, robot id)`` of every process of a run: one robot process per robot, then the shim and the cloud.
+
+    The id is None for a scenario without a fleet (the processes then need no ``--robot``).
+    """
+    if not sc.fleet:
+        return [("robot", None), ("shim", None), ("cloud", None)]
+    return [("robot", r.id) for r in sc.fleet] + [("shim", None), ("cloud", None)]
+
+
 def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], out: Path, *,
            recording: bool = True, viewer: str | None = None, quiet: bool = False) -> tuple[int, dict | None]:
-    """Start the run's processes, wait for the robot to finish, stop the rest, merge: (exit code, metrics)."""
+    """Start the run's processes, wait for the robots to finish, stop the rest, merge: (exit code, metrics)."""
     out.mkdir(parents=True, exist_ok=True)
-    clear_outputs(out)
+    clear_outputs(out, [r.id for r in sc.fleet])
     run_id = f"{sc.name}-{uuid.uuid4().hex[:12]}"
     config = str(sc.resolve(rt.zenoh_config)) if rt.zenoh_config else None
-    ports = {role: free_port() for role in (*ROLES, "router")}
-    flags = endpoints(rt, ports)
+    who = participants(sc)
+    names = [role if rid is None else f"{role}:{rid}" for role, rid in who]
+    ports = {name: free_port() for name in (*names, "router")}
+    flags = endpoints(rt, ports, names)
     common = [str(scenario_path), *(f"--set={o}" for o in overrides), "--out", str(out), "--run-id", run_id]
     if config:
         common += ["--zenoh-config", config]
@@ -797,9 +899,14 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
     if quiet:
         common.append("--quiet")
 
-    def command(role: str) -> list[str]:
-        return [sys.executable, "-m", MODULES[role], *common, *flags[role]]
+    def start(name: str) -> Child:
+        role, _, rid = name.partition(":")
+        cmd = [sys.executable, "-m", MODULES[role], *common, *flags[name], *(["--robot", rid] if rid else [])]
+        folder = out / rid if rid else out
+        folder.mkdir(parents=True, exist_ok=True)
+        return Child(name, cmd, folder / f"{role}.log", quiet)
 
+    robots = [n for n in names if n.startswith("robot")]
     children: dict[str, Child] = {}
     restarts = Counter()
     failure = None
@@ -826,13 +933,14 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
                     failure = "the zenoh router did not come up (see router.log)"
                     break
         if failure is None:
-            for role in ROLES:
+            for name in names:
                 if not stop.is_set():
-                    children[role] = Child(role, command(role), out / f"{role}.log", quiet)
+                    children[name] = start(name)
         deadline = time.monotonic() + 2 * rt.startup_timeout_s + sc.duration_s + 10.0
-        while failure is None and not stop.is_set() and children["robot"].poll() is None:
+        while (failure is None and not stop.is_set() and all(n in children for n in names)
+               and any(children[r].poll() is None for r in robots)):
             if time.monotonic() > deadline:
-                failure = "the robot did not finish in time"
+                failure = "the robots did not finish in time" if sc.fleet else "the robot did not finish in time"
             for role in ("shim", "cloud"):
                 code = children[role].poll()
                 if code is None or failure:
@@ -846,12 +954,12 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
                     log.warning("%s exited with code %s mid-run: restarting it (%d/%d)", role, code,
                                 restarts[role], rt.max_restarts)
                     children[role].finish()
-                    children[role] = Child(role, command(role), out / f"{role}.log", quiet)
+                    children[role] = start(role)
             stop.wait(0.05)
     finally:
         for s in previous:
             signal.signal(s, signal.SIG_IGN)
-        order = [children[r] for r in ("robot", "shim", "cloud", "router") if r in children]
+        order = [children[r] for r in (*robots, "shim", "cloud", "router") if r in children]
         stop_children(order, rt.stop_grace_s)
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -860,28 +968,55 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
         log.warning("%s: stopped the run", signalled[0])
     if failure:
         log.error("%s", failure)
-    robot_code = children["robot"].proc.returncode if "robot" in children else None
+    codes = {r.partition(":")[2] or "robot": children[r].proc.returncode for r in robots if r in children}
     extra = {"transport": f"{rt.transport}/{rt.protocol}", "restarts": dict(restarts), "interrupted": interrupted,
-             "failure": failure, "robot_exit_code": robot_code, "up_wall_time_s": time.monotonic() - wall0}
+             "failure": failure, "up_wall_time_s": time.monotonic() - wall0}
+    extra.update({"robot_exit_codes": codes} if sc.fleet else {"robot_exit_code": codes.get("robot")})
     try:
-        metrics, ts = collect(sc, out, partial=interrupted or failure is not None, extra=extra)
+        metrics = collect_run(sc, out, partial=interrupted or failure is not None, extra=extra)
     except RuntimeError as exc:
         log.error("%s", exc)
         return EXIT_FAILED, None
-    from delaylab.cli import write_outputs
-
-    write_outputs(out, metrics, ts)
     if recording:
         merge_recordings(out)
     code = EXIT_OK if metrics["verdict"] == "ok" and not metrics["partial"] else EXIT_FAILED
     return code, metrics
 
 
+def collect_run(sc, out: Path, *, partial: bool = False, extra: dict | None = None) -> dict:
+    """:func:`collect` a run and write its ``metrics.json`` and ``timeseries.npz``; a fleet's per robot, plus its summary."""
+    from delaylab import fleet
+    from delaylab.cli import write_outputs
+
+    if not sc.fleet:
+        metrics, ts = collect(sc, out, partial=partial, extra=extra)
+        write_outputs(out, metrics, ts)
+        return metrics
+    per_robot = {}
+    for member in scenario_mod.fleet_members(sc):
+        folder = member_folder(out, sc, member)
+        try:
+            metrics, ts = collect(member, folder, partial=partial)
+        except RuntimeError as exc:
+            log.error("robot %s: %s", member.robot.id, exc)
+            metrics = fleet.missing_robot(member, str(exc))
+        else:
+            write_outputs(folder, metrics, ts)
+        per_robot[member.robot.id] = metrics
+    metrics = fleet.fleet_metrics(sc, per_robot)
+    cloud_status = out / "cloud.json"
+    metrics["realtime"] = dict(extra or {})
+    if cloud_status.exists():
+        metrics["realtime"]["cloud_cpu_s"] = json.loads(cloud_status.read_text()).get("cpu_s")
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    return metrics
+
+
 def merge_recordings(out: Path) -> Path | None:
-    """DIR/recording.rrd from every process's .rrd (warn and go on if the rerun binary cannot merge)."""
+    """DIR/recording.rrd from every process's .rrd, a fleet's robots' folders included (warn and go on if the rerun binary cannot merge)."""
     from delaylab import telemetry
 
-    parts = sorted(p for p in out.glob("*.rrd") if p.name != "recording.rrd")
+    parts = sorted(p for p in (*out.glob("*.rrd"), *out.glob("*/*.rrd")) if p.name != "recording.rrd")
     if not parts:
         return None
     try:
@@ -914,7 +1049,15 @@ def main(args) -> int:
         telemetry.close_recording(rec)
     code, metrics = run_up(sc, rt, args.scenario, args.overrides, out, recording=not args.no_recording,
                            viewer=viewer, quiet=args.quiet)
-    if metrics is not None and not args.quiet:
+    if metrics is not None and not args.quiet and sc.fleet:
+        from delaylab import fleet
+
+        print(fleet.summary(metrics))
+        print(f"  real time: {'PARTIAL, ' if metrics['partial'] else ''}restarts "
+              f"{metrics['realtime']['restarts'] or 'none'}")
+        print(f"  wrote {out}/metrics.json and, per robot, {out}/<robot>/metrics.json, timeseries.npz"
+              + ("" if args.no_recording else f"; {out}/recording.rrd"))
+    elif metrics is not None and not args.quiet:
         from delaylab.cli import summary
 
         print(summary(metrics))
@@ -944,7 +1087,8 @@ def tool_main(argv: list[str] | None = None) -> int:
     k.add_argument("--out", required=True)
     args = p.parse_args(argv)
     if args.command == "clear":
-        clear_outputs(Path(args.out))
+        out = Path(args.out)
+        clear_outputs(out, [d.name for d in out.iterdir() if d.is_dir()] if out.is_dir() else [])
         return EXIT_OK
     setup_logging(args.quiet)
     try:
@@ -954,16 +1098,16 @@ def tool_main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     out = Path(args.out)
     try:
-        metrics, ts = collect(sc, out)
+        metrics = collect_run(sc, out)
     except RuntimeError as exc:
         print(f"delaylab: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    from delaylab.cli import summary, write_outputs
-
-    write_outputs(out, metrics, ts)
     merge_recordings(out)
     if not args.quiet:
-        print(summary(metrics))
+        from delaylab import fleet
+        from delaylab.cli import summary
+
+        print(fleet.summary(metrics) if sc.fleet else summary(metrics))
     return EXIT_OK if metrics["verdict"] == "ok" and not metrics["partial"] else EXIT_FAILED
 
 

@@ -31,7 +31,10 @@ class RealtimeSpec(_Strict):
     # SCHED_FIFO priority of the robot's stepping thread, best effort (needs root or CAP_SYS_NICE, else normal
     # scheduling); 0 = never ask.  Under load it cuts the tick jitter p99 from ~0.5-1 ms to ~40 us.
     robot_priority: Annotated[int, Field(ge=0, le=99)] = 50
-    shim_poll_s: PosFloat = 0.0002  # the shim's longest wait between delivery checks [s]
+    shim_priority: Annotated[int, Field(ge=0, le=99)] = 45  # the shim's delivery loop, SCHED_FIFO as robot_priority
+    # SCHED_FIFO priority of every process's zenoh I/O threads (45 halves the transport's p99 for one robot), best
+    # effort; 0 = never ask, the default: with the shim's loop also raised, a fleet's cloud starves on 2 cores.
+    io_priority: Annotated[int, Field(ge=0, le=99)] = 0
     future_tolerance_s: NonNegFloat = 0.05  # a message stamped further ahead than this is dropped (clock skew) [s]
     log_rate_hz: PosFloat = 50.0  # live recording rate of each quantity [Hz]
     stop_grace_s: PosFloat = 5.0  # `up`: SIGTERM, then SIGKILL after this long [s]

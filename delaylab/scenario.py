@@ -7,6 +7,7 @@ whose message names the field and the allowed values.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -206,6 +207,30 @@ METRIC_ROOTS = (
 )
 
 
+class FleetRobot(_Strict):
+    """One robot of a fleet: its own id (Zenoh namespace, output folder), seed and scenario changes."""
+
+    id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]  # robot id: namespace delaylab/<id>/..., folder <out>/<id>
+    seed: Annotated[int, Field(ge=0)] | None = None  # seeds this robot's delay processes; None = scenario seed + index
+    # changes to the scenario for this robot only, as --set would make them: path -> value
+    # (e.g. network.measurement.delay.high: 0.2); not fleet, realtime, name or cloud.rate_hz, which the fleet shares
+    set: dict[str, Any] = {}
+
+    @field_validator("set")
+    @classmethod
+    def _own_fields_only(cls, v):
+        for path in v:
+            root = path.split(".")[0]
+            if root in FLEET_SHARED or path in FLEET_SHARED or path == "robot.id":
+                raise ValueError(f"{path!r} cannot differ between robots: the fleet shares "
+                                 f"{', '.join(FLEET_SHARED)} (and the id is the entry's `id`)")
+        return v
+
+
+# Fields one process serving the whole fleet needs to agree on; a FleetRobot's `set` may not touch them.
+FLEET_SHARED = ("fleet", "realtime", "name", "source_dir", "cloud.rate_hz")
+
+
 class Scenario(_Strict):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]{1,64}$")] = "scenario"  # run label, default output folder
     description: str = ""  # one paragraph for humans
@@ -222,6 +247,9 @@ class Scenario(_Strict):
     metrics: MetricsSpec = MetricsSpec()  # how errors are summarised
     expectations: dict[str, Bound] = {}  # metric path -> bound; a run that misses one exits 1
     realtime: RealtimeSpec = RealtimeSpec()  # real-time runs (delaylab up and its processes): transport, pacing, timeouts
+    # several robots, each its own namespace, seed and delay process, served by one cloud (and one shim) process;
+    # empty: the one robot of `robot`.  Every entry starts from this scenario and applies its own `set`.
+    fleet: list[FleetRobot] = []
 
     # Where the scenario came from; relative paths inside it resolve against this folder.
     source_dir: str = "."
@@ -241,6 +269,15 @@ class Scenario(_Strict):
         if dup:
             raise ValueError(f"predictor names must be unique (predictor.name and shadows[].name), repeated: {sorted(dup)}")
         return self
+
+    @field_validator("fleet")
+    @classmethod
+    def _unique_ids(cls, v):
+        ids = [r.id for r in v]
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ValueError(f"robot ids must be unique, repeated: {dup}")
+        return v
 
     def resolve(self, path: str) -> Path:
         p = Path(path)
@@ -315,8 +352,42 @@ def from_dict(data: dict, overrides: list[str] = (), source_dir: str | Path = ".
         raise ScenarioError(_format_error(err)) from None
 
 
-def load(path: str | Path, overrides: list[str] = ()) -> Scenario:
-    path = Path(path)
+def fleet_members(sc: Scenario) -> list[Scenario]:
+    """The scenario of each robot: this one with the entry's id, seed and ``set`` applied, and no fleet.
+
+    A scenario without a fleet is its own only member.  Errors name the entry:
+    ``fleet.2.set.network.measurement.delay.high: ...``.
+    """
+    if not sc.fleet:
+        return [sc]
+    base = sc.model_dump(mode="json", exclude={"fleet"})
+    members = []
+    for index, entry in enumerate(sc.fleet):
+        data = json.loads(json.dumps(base))
+        data["robot"]["id"] = entry.id
+        data["seed"] = sc.seed + index if entry.seed is None else entry.seed
+        for path, value in entry.set.items():
+            try:
+                apply_override(data, path.split("."), value)
+            except ScenarioError as exc:
+                raise ScenarioError(f"fleet.{index}.set: {str(exc).removeprefix('--set ')}") from None
+        try:
+            members.append(Scenario.model_validate(data, context={"source_dir": sc.source_dir}))
+        except ValidationError as err:
+            raise ScenarioError(_format_error(err).replace("\n  ", f"\n  fleet.{index}.set: ")) from None
+    return members
+
+
+def _merge(base: dict, data: dict) -> dict:
+    """``data`` over ``base``: sections merge field by field; lists and values replace."""
+    out = dict(base)
+    for key, value in data.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """The mapping in a scenario file, on top of its ``base:`` (a file in the same folder) if it names one."""
     try:
         text = path.read_text()
     except OSError as exc:
@@ -327,4 +398,20 @@ def load(path: str | Path, overrides: list[str] = ()) -> Scenario:
         raise ScenarioError(f"{path}: not valid YAML: {exc}") from None
     if data is not None and not isinstance(data, dict):
         raise ScenarioError(f"{path}: a scenario is a mapping of fields, got {type(data).__name__}")
-    return from_dict(data or {}, overrides, path.parent)
+    data = dict(data or {})
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    # Same folder only: relative paths inside the base then resolve as they do for its users.
+    if not isinstance(base, str) or Path(base).name != base:
+        raise ScenarioError(f"{path}: base: must name a scenario file in the same folder, got {base!r}")
+    base_path = (path.parent / base).resolve()
+    if base_path in chain or base_path == path.resolve():
+        raise ScenarioError(f"{path}: base: {base} includes itself")
+    return _merge(_read(base_path, (*chain, path.resolve())), data)
+
+
+def load(path: str | Path, overrides: list[str] = ()) -> Scenario:
+    """A scenario file (on top of its ``base:`` file, if any), then ``--set`` overrides, validated."""
+    path = Path(path)
+    return from_dict(_read(path), overrides, path.parent)

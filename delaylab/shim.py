@@ -3,81 +3,260 @@
     joint_state/raw --(network.measurement)--> joint_state
     torque/raw      --(network.command)------> torque
 
-The channels are the lockstep's (``make_channels(sc.network, sc.seed)``); a
-message enters its channel at the instant it reached the shim, on the robot's
-time base, and leaves when the channel delivers it.  Each buffer is decoded
-only to validate it (drops are counted by reason); the original bytes are
-forwarded.  The loop polls every ``realtime.shim_poll_s`` with a plain sleep:
-waiting on the inbox's event instead costs three times the CPU at this rate.
+The channels are the lockstep's (``make_channels(sc.network, sc.seed)``), a pair
+per robot served (a fleet's robots each have their own delay processes and
+epoch; times are each robot's own); a message enters its channel at the instant
+it reached the shim, on the robot's time base, and leaves when the channel
+delivers it.  Each buffer is decoded only to validate it (drops are counted by
+reason); the original bytes are forwarded.
+
+Arrivals go into their channel on zenoh's callback thread, so the loop never
+polls: it sleeps until the earliest delivery any channel holds, and a callback
+that queues an earlier one wakes it.  At 1 kHz each way that is one wake-up per
+delivery, on time, where a fixed poll wakes more often and delivers up to a
+poll period late.  The loop and zenoh's I/O threads run in SCHED_FIFO
+(``realtime.shim_priority``, ``realtime.io_priority``) when allowed, so the
+emulated network keeps its timing while the cloud computes; rows and the
+recording are written on a normal thread.
 Run as ``python -m delaylab.shim SCENARIO ...``.
 """
 
 from __future__ import annotations
 
+import math
 import sys
+import threading
 import time
+from collections import deque
 
-from delaylab.clock import RunClock, tune_for_realtime
+from delaylab.clock import tune_for_realtime
 from delaylab.delay import make_channels
 from delaylab.messages import JointState, TorqueCommand
-from delaylab.realtime import END_GRACE_S, EXIT_OK, Process, run_process
+from delaylab.realtime import END_GRACE_S, EXIT_FAILED, EXIT_OK, Member, Process, run_process
 from delaylab.transport import Inbox
 
 CHANNELS = ("measurement", "command")
+KINDS = (JointState, TorqueCommand)
+DELAY_KEYS = tuple(f"shim/{name}/delay" for name in CHANNELS)
+# The loop wakes at least this often to notice a stop, a robot's end or epoch, and epoch re-announcements [s].
+MAX_WAIT_S = 0.02
+EPOCH_CHECK_S = 1.0
+BOOKS_PERIOD_S = 0.05  # how often the books thread writes the deliveries queued meanwhile [s]
+
+
+class Scheduler:
+    """The lock every channel is used under, and the loop's timed wait on it.
+
+    ``wake_at`` is the wall-clock time (``time.time()``) the loop sleeps until,
+    -inf while it is busy, so an arrival wakes it only when due sooner.
+    """
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition(threading.Lock())
+        self.wake_at = -math.inf
+
+
+class Lane:
+    """One direction of one robot through the shim: raw key in, delay channel, delayed key out.
+
+    It is the subscriber's inbox: :meth:`put` runs on zenoh's thread and sends
+    the message into the channel at once.  Until the robot's epoch is known
+    (:meth:`start`) arrivals are only queued.
+    """
+
+    def __init__(self, robot: ShimmedRobot, c: int, sched: Scheduler):
+        self.robot, self.c, self.sched = robot, c, sched
+        self.member = robot.member
+        self.kind = KINDS[c]
+        self.channel = robot.channels[c]
+        self.key_out = robot.outputs[c]
+        self.delay_key = DELAY_KEYS[c]
+        self.live = False
+        self._backlog: list[tuple[float, bytes]] = []
+        self._last_in = -math.inf
+
+    def start(self) -> None:
+        with self.sched.cond:
+            self.live = True
+            backlog, self._backlog = self._backlog, []
+            self._send(backlog)
+
+    def put(self, item: tuple[float, bytes]) -> None:
+        """Subscriber callback: ``(time.time() at arrival, payload)`` into the channel."""
+        with self.sched.cond:
+            if self.live:
+                self._send([item])
+            else:
+                self._backlog.append(item)
+
+    def _send(self, items: list[tuple[float, bytes]]) -> None:
+        if not items:
+            return
+        member, channel = self.member, self.channel
+        for t_in, msg, payload in member.accept(items, self.kind, member.run_time()):
+            # Channels need nondecreasing send times; zenoh may run callbacks on several threads.
+            t_in = self._last_in = max(t_in, self._last_in)
+            channel.send((msg.seq, msg.t_sample, t_in, payload), t_in)
+        arrival = channel.next_arrival()
+        sched = self.sched
+        if arrival is not None and arrival + member.epoch_unix_s < sched.wake_at:
+            sched.wake_at = -math.inf
+            sched.cond.notify()
+
+
+class ShimmedRobot:
+    """One robot's two channels (its own delay processes, seeded by its scenario), lanes and rows."""
+
+    def __init__(self, proc: Process, member: Member, sched: Scheduler):
+        self.member = member
+        keys = member.keys
+        self.channels = make_channels(member.sc.network, member.sc.seed)
+        self.outputs = (keys.joint_state, keys.torque)
+        self.lanes = [Lane(self, c, sched) for c in (0, 1)]
+        for lane, key in zip(self.lanes, (keys.joint_state_raw, keys.torque_raw)):
+            member.subscribe_stamped(key, lane)
+        self.epochs = Inbox(maxlen=8)
+        member.subscribe_stamped(keys.epoch, self.epochs)
+        member.go_live()
+        self.logger = proc.live_logger(member=member)
+        self.rows = member.rows("", [("channel", 0), ("seq", 0), ("t_sample", 0), ("t_in", 0), ("t_out", 0)])
+        self.end = member.sc.duration_s + END_GRACE_S
+        self.started = False
+        self.finished = False
+
+    def start(self, epoch_unix_s: float) -> None:
+        self.member.set_epoch(epoch_unix_s)
+        for lane in self.lanes:
+            lane.start()
+        self.started = True
+
+    def finish(self) -> None:
+        stats = {name: ch.stats() for name, ch in zip(CHANNELS, self.channels)}
+        self.member.status.update(completed=self.finished, channels=stats)
+        self.member.log.info("shim done: %s", stats)
+
+
+class Books:
+    """Rows and the live recording of every delivery, written on a thread of their own.
+
+    A Rerun flush takes milliseconds (and a row-file flush up to one): in the
+    loop it would hold back every delivery due meanwhile.  The loop only
+    appends ``(lane, seq, t_sample, t_in, t_out)`` to a deque.
+    """
+
+    def __init__(self, period_s: float = BOOKS_PERIOD_S):
+        self._period_s = period_s
+        self._queue: deque = deque()
+        self.add = self._queue.append
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="shim-books", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._period_s):
+            self._write()
+        self._write()
+
+    def _write(self) -> None:
+        pop = self._queue.popleft
+        while self._queue:
+            lane, seq, t_sample, t_in, t_out = pop()
+            robot = lane.robot
+            robot.rows.add(lane.c, seq, t_sample, t_in, t_out)
+            robot.logger.log_tick(t_out, **{lane.delay_key: t_out - t_in})
+
+    def close(self) -> None:
+        """Write what is queued and stop the thread."""
+        self._stop.set()
+        self._thread.join()
 
 
 def run(proc: Process) -> int:
-    sc, rt, keys, log = proc.sc, proc.rt, proc.keys, proc.log
-    channels = make_channels(sc.network, sc.seed)
-    kinds = (JointState, TorqueCommand)
-    outputs = (keys.joint_state, keys.torque)
-    inbox = Inbox()
-    for c, key in enumerate((keys.joint_state_raw, keys.torque_raw)):
-        proc.subscribe_stamped(key, inbox, tag=c)
-    epochs = Inbox(maxlen=8)
-    proc.subscribe_stamped(keys.epoch, epochs)
-    proc.go_live()
-    logger = proc.live_logger()
-    rows = proc.rows("", [("channel", 0), ("seq", 0), ("t_sample", 0), ("t_in", 0), ("t_out", 0)])
-    code = proc.await_epoch(epochs)
-    if code is not None:
-        return code
+    rt = proc.rt
+    sched = Scheduler()
+    robots = [ShimmedRobot(proc, m, sched) for m in proc.members]
+    # Wait for the first robot's epoch; the others' are picked up as they come.
+    first = None
+    deadline = time.monotonic() + rt.startup_timeout_s
+    while first is None and not proc.stop.is_set() and time.monotonic() < deadline:
+        for r in robots:
+            epochs = r.member.epochs(r.epochs)
+            if epochs:
+                first = epochs[0]
+                r.start(first)
+                break
+        else:
+            proc.stop.wait(0.01)
+    if first is None:
+        if proc.stop.is_set():
+            return EXIT_OK
+        proc.log.error("no epoch from %s within %.0f s", ", ".join(m.id for m in proc.members), rt.startup_timeout_s)
+        return EXIT_FAILED
 
-    tune_for_realtime()
-    clock = RunClock(proc.epoch_unix_s)
-    publish = proc.link.publish
-    end = sc.duration_s + END_GRACE_S
-    last_in = [float("-inf")] * 2
-    delay_keys = [f"shim/{name}/delay" for name in CHANNELS]
-    sleep = time.sleep
-    poll = rt.shim_poll_s
-    loops = 0
-    finished = False
-    while not proc.stop.is_set():
-        sleep(poll)
-        now = clock()
-        if now > end:
-            finished = True
-            break
-        items = inbox.drain()
-        for c in (0, 1):
-            mine = [(stamp, payload) for stamp, payload, tag in items if tag == c]
-            if mine:
-                for t_in, msg, payload in proc.accept(mine, kinds[c], now):
-                    # Channels need nondecreasing send times; zenoh may run callbacks on several threads.
-                    t_in = last_in[c] = max(t_in, last_in[c])
-                    channels[c].send((msg.seq, msg.t_sample, t_in, payload), t_in)
-            for seq, t_sample, t_in, payload in channels[c].deliver(now):
-                publish(outputs[c], payload)
-                rows.add(c, seq, t_sample, t_in, now)
-                logger.log_tick(now, **{delay_keys[c]: now - t_in})
-        loops += 1
-        if loops % 5000 == 0:
-            proc.check_epoch(epochs)
-    stats = {name: ch.stats() for name, ch in zip(CHANNELS, channels)}
-    proc.status.update(completed=finished, channels=stats)
-    log.info("shim done: %s", stats)
+    books = Books()
+    try:
+        deliver(proc, robots, sched, books)
+    finally:
+        books.close()
+    with sched.cond:
+        for r in robots:
+            r.finish()
     return EXIT_OK
+
+
+def deliver(proc: Process, robots: list[ShimmedRobot], sched: Scheduler, books: Books) -> None:
+    """The loop: deliver what is due, sleep until the next delivery, until every robot's run has ended."""
+    rt = proc.rt
+    # Last, after the books thread started: threads started from now on would inherit SCHED_FIFO.
+    refused = tune_for_realtime(fifo_priority=rt.shim_priority)
+    if refused:
+        proc.log.info("%s: delivering with normal scheduling", refused)
+    proc.status["shim_fifo_priority"] = 0 if refused else rt.shim_priority
+    refused = proc.link.raise_io_priority(rt.io_priority)
+    if refused:
+        proc.log.info("%s: zenoh I/O threads under normal scheduling", refused)
+    proc.status["io_fifo_priority"] = 0 if refused else rt.io_priority
+    publish, add, cond, clock = proc.link.publish, books.add, sched.cond, time.time
+    next_epoch_check = clock() + EPOCH_CHECK_S
+    while not proc.stop.is_set():
+        wall = clock()
+        for r in robots:
+            if not r.started:
+                epochs = r.member.epochs(r.epochs)
+                if epochs:
+                    r.start(epochs[0])
+            elif not r.finished and wall - r.member.epoch_unix_s > r.end:
+                r.finished = True
+        if all(r.finished for r in robots):
+            break
+        lanes = [lane for r in robots if r.started and not r.finished for lane in r.lanes]
+        if wall > next_epoch_check:
+            for r in robots:
+                if r.started:
+                    r.member.check_epoch(r.epochs)
+            next_epoch_check = wall + EPOCH_CHECK_S
+        with cond:
+            wall = clock()
+            due = []
+            wake = wall + MAX_WAIT_S
+            for lane in lanes:
+                epoch = lane.member.epoch_unix_s
+                now = wall - epoch
+                batch = lane.channel.deliver(now)
+                if batch:
+                    due.append((lane, now, batch))
+                arrival = lane.channel.next_arrival()
+                if arrival is not None and arrival + epoch < wake:
+                    wake = arrival + epoch
+            if not due:
+                sched.wake_at = wake
+                cond.wait(wake - wall)
+                sched.wake_at = -math.inf
+        for lane, now, batch in due:
+            key = lane.key_out
+            for seq, t_sample, t_in, payload in batch:
+                publish(key, payload)
+                add((lane, seq, t_sample, t_in, now))
 
 
 def main(argv: list[str] | None = None) -> int:

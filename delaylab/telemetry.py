@@ -152,11 +152,13 @@ def _series_style(
     return path, PREDICTOR_PALETTE[zlib.crc32(path.encode()) % len(PREDICTOR_PALETTE)], 1.0
 
 
-def _log_series_style(rec: rr.RecordingStream, path: str, predictor_names: Sequence[str], in_loop: str | None) -> None:
+def _log_series_style(rec: rr.RecordingStream, path: str, predictor_names: Sequence[str], in_loop: str | None,
+                      prefix: str = "") -> None:
+    """Style the series at ``prefix + path`` by what ``path`` holds (a fleet's robots share one style)."""
     import rerun as rr
 
     name, color, width = _series_style(path, predictor_names, in_loop)
-    rec.log(path, rr.SeriesLines(names=name, colors=color, widths=width), static=True)
+    rec.log(prefix + path, rr.SeriesLines(names=name, colors=color, widths=width), static=True)
 
 
 def _time_column(t: np.ndarray) -> rr.TimeColumn:
@@ -229,6 +231,7 @@ def open_recording(
     ``rerun+http://host:9876/proxy``.  Returns None, the recording-off value
     every function here accepts, when a failed spawn leaves nothing to record to.
     """
+    import numpy.ma  # noqa: F401  (the first series style imports it lazily: 10-200 ms under the GIL, mid-run)
     import rerun as rr
 
     if save is None and viewer is None:
@@ -288,8 +291,9 @@ def log_run(
     poses: Mapping[str, np.ndarray] | None = None,
     ee_desired: np.ndarray | None = None,
     joint_names: Sequence[str] | None = None,
+    prefix: str = "",
 ) -> None:
-    """Log a finished run's time series and arm poses in a few columnar sends.
+    """Log a finished run's time series and arm poses in a few columnar sends (under ``prefix``, for a fleet).
 
     One ``send_columns`` per entity instead of one ``log`` per step and
     entity: ~hundreds of times cheaper, which keeps recording affordable for
@@ -322,31 +326,32 @@ def log_run(
         series.append((entity_paths("effective_delay", None)[0], np.asarray(ts["effective_delay"])))
 
     for path, values in series:
-        _log_series_style(rec, path, predictor_names, in_loop)
-        _send_scalars(rec, path, t, values, tcol)
+        _log_series_style(rec, path, predictor_names, in_loop, prefix)
+        _send_scalars(rec, prefix + path, t, values, tcol)
     for path, shim_t, values in _shim_series(ts):
         columns = [values] if values.ndim == 1 else list(values.T)
         paths = [path] if values.ndim == 1 else [f"{path}/{i}" for i in range(len(columns))]
         shim_tcol = _time_column(shim_t)
         for sub_path, column in zip(paths, columns):
-            _log_series_style(rec, sub_path, predictor_names, in_loop)
-            _send_scalars(rec, sub_path, shim_t, column, shim_tcol)
+            _log_series_style(rec, sub_path, predictor_names, in_loop, prefix)
+            _send_scalars(rec, prefix + sub_path, shim_t, column, shim_tcol)
 
-    rec.log("arm", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(prefix + "arm", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     for name, chain in (poses or {}).items():
-        _send_pose(rec, name, t, np.asarray(chain, dtype=np.float32), predictor_names, in_loop)
+        _send_pose(rec, name, t, np.asarray(chain, dtype=np.float32), predictor_names, in_loop, prefix)
     if ee_desired is not None:
         path = np.asarray(ee_desired, dtype=np.float32)
         path = path[np.isfinite(path).all(axis=1)]
         rec.log(
-            "arm/ee_desired_path",
+            prefix + "arm/ee_desired_path",
             rr.LineStrips3D([path], colors=COLOR_DESIRED, radii=0.002, labels="desired EE path"),
             static=True,
         )
 
 
 def _send_pose(
-    rec: rr.RecordingStream, name: str, t: np.ndarray, chain: np.ndarray, predictor_names: Sequence[str], in_loop: str
+    rec: rr.RecordingStream, name: str, t: np.ndarray, chain: np.ndarray, predictor_names: Sequence[str], in_loop: str,
+    prefix: str = "",
 ) -> None:
     """One line strip per step, sent as a single column (each row holds one (k, 3) strip)."""
     import rerun as rr
@@ -355,7 +360,7 @@ def _send_pose(
     if name == "predicted":
         color = predictor_color(in_loop, predictor_names)
     label = f"predicted ({in_loop})" if name == "predicted" else name
-    path = f"arm/{name}"
+    path = f"{prefix}arm/{name}"
     rec.log(path, rr.LineStrips3D.from_fields(colors=color, radii=radius, labels=label, show_labels=False), static=True)
     finite = np.isfinite(chain).all(axis=(1, 2))
     if not finite.any():
@@ -369,17 +374,17 @@ def _send_pose(
         rec.send_columns(f"{path}/joints", indexes=[tcol], columns=points)
 
 
-def build_blueprint(
-    n_joints: int, predictor_names: Sequence[str], joint_names: Sequence[str] | None = None
-) -> rrb.Blueprint:
-    """3D arm on the left; per-joint positions, velocities, errors and torques, then delay, on the right."""
+def _robot_layout(
+    n_joints: int, predictor_names: Sequence[str], joint_names: Sequence[str] | None = None, prefix: str = ""
+) -> rrb.Horizontal:
+    """One robot's views, over the entities under ``prefix``."""
     import rerun.blueprint as rrb
 
     labels = joint_labels(n_joints, joint_names)
 
     def row(title: str, contents_for: Any) -> rrb.Horizontal:
         return rrb.Horizontal(
-            *(rrb.TimeSeriesView(name=f"{title} {j}", origin="/", contents=contents_for(j)) for j in labels)
+            *(rrb.TimeSeriesView(name=f"{title} {j}", origin="/" + prefix, contents=contents_for(j)) for j in labels)
         )
 
     positions = row(
@@ -396,14 +401,33 @@ def build_blueprint(
         lambda j: [f"error/{j}/tracking"] + [f"error/{j}/prediction/{p}" for p in predictor_names],
     )
     torques = row("torque", lambda j: [f"torque/{j}/**"])
-    delay = rrb.TimeSeriesView(name="delay [s]", origin="/", contents=["delay/**", "shim/**"])
+    delay = rrb.TimeSeriesView(name="delay [s]", origin="/" + prefix, contents=["delay/**", "shim/**"])
     plots = rrb.Vertical(positions, velocities, errors, torques, delay)
-    arm = rrb.Spatial3DView(name="arm", origin="arm")
+    arm = rrb.Spatial3DView(name="arm", origin=prefix + "arm")
+    return rrb.Horizontal(arm, plots, column_shares=[2, 3], name=prefix.strip("/").split("/")[-1] or "robot")
+
+
+def build_blueprint(
+    n_joints: int, predictor_names: Sequence[str], joint_names: Sequence[str] | None = None
+) -> rrb.Blueprint:
+    """3D arm on the left; per-joint positions, velocities, errors and torques, then delay, on the right."""
+    import rerun.blueprint as rrb
+
     return rrb.Blueprint(
-        rrb.Horizontal(arm, plots, column_shares=[2, 3]),
+        _robot_layout(n_joints, predictor_names, joint_names),
         rrb.TimePanel(timeline=TIMELINE),
         collapse_panels=False,
     )
+
+
+def build_fleet_blueprint(
+    robots: Sequence[tuple[str, int, Sequence[str] | None]], predictor_names: Sequence[str]
+) -> rrb.Blueprint:
+    """One tab per robot, ``(prefix, n_joints, joint_names)`` each, laid out as :func:`build_blueprint`."""
+    import rerun.blueprint as rrb
+
+    tabs = [_robot_layout(n, predictor_names, names, prefix) for prefix, n, names in robots]
+    return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline=TIMELINE), collapse_panels=False)
 
 
 def send_blueprint(
@@ -416,6 +440,16 @@ def send_blueprint(
     if rec is None:
         return
     rec.send_blueprint(build_blueprint(n_joints, predictor_names, joint_names))
+
+
+def send_fleet_blueprint(
+    rec: rr.RecordingStream | None,
+    robots: Sequence[tuple[str, int, Sequence[str] | None]],
+    predictor_names: Sequence[str],
+) -> None:
+    """The layout of a fleet's recording: :func:`build_fleet_blueprint`."""
+    if rec is not None:
+        rec.send_blueprint(build_fleet_blueprint(robots, predictor_names))
 
 
 class NullLogger:
@@ -440,7 +474,8 @@ class LiveLogger:
     most that.  Keyword names follow :func:`entity_paths` (``q``, ``y``,
     ``tau_cmd``, ``q_hat_<P>``, ``effective_delay``, ...), so the robot and
     cloud processes, each with its own logger on the same recording id, fill
-    one entity tree.
+    one entity tree; a fleet's robots each fill their own under ``prefix``
+    (``robots/<id>/``).
     """
 
     def __init__(
@@ -452,6 +487,7 @@ class LiveLogger:
         joint_names: Sequence[str] | None = None,
         predictor_names: Sequence[str] = (),
         in_loop: str | None = None,
+        prefix: str = "",
     ) -> None:
         if rate_hz <= 0:
             raise ValueError("rate_hz must be positive")
@@ -461,6 +497,7 @@ class LiveLogger:
         self._joint_names = joint_names
         self._predictor_names = tuple(predictor_names)
         self._in_loop = in_loop
+        self._prefix = prefix
         self._next_due: dict[str, float] = {}
         self._times: dict[str, list[float]] = {}
         self._values: dict[str, list[np.ndarray]] = {}
@@ -497,11 +534,11 @@ class LiveLogger:
             t = np.asarray(times, dtype=np.float64)
             if key not in self._styled:
                 for path in self._paths[key]:
-                    _log_series_style(self._rec, path, self._predictor_names, self._in_loop)
+                    _log_series_style(self._rec, path, self._predictor_names, self._in_loop, self._prefix)
                 self._styled.add(key)
             tcol = _time_column(t)
             for path, column in zip(self._paths[key], values.T):
-                _send_scalars(self._rec, path, t, column, tcol)
+                _send_scalars(self._rec, self._prefix + path, t, column, tcol)
             times.clear()
             self._values[key].clear()
 
@@ -537,6 +574,7 @@ __all__ = [
     "LiveLogger",
     "NullLogger",
     "build_blueprint",
+    "build_fleet_blueprint",
     "close_recording",
     "entity_paths",
     "joint_labels",
@@ -545,5 +583,6 @@ __all__ = [
     "merge_rrd",
     "open_recording",
     "send_blueprint",
+    "send_fleet_blueprint",
 ]
 

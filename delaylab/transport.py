@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import re
 import signal
 import sys
@@ -27,6 +28,7 @@ from typing import Any
 
 import zenoh
 
+from delaylab.clock import set_fifo_priority
 from delaylab.wire import validate_robot_id
 
 log = logging.getLogger(__name__)
@@ -36,6 +38,8 @@ MODES = ("peer", "client", "router")
 # callback thread off for a whole interval; 0.5 ms keeps that well under a step.
 SWITCH_INTERVAL_S = 0.0005
 _ROLE = re.compile(r"[A-Za-z0-9_-]{1,64}")
+# Names of zenoh's runtime worker threads (its rx, tx, net, acc and app pools): the data path.
+_IO_THREAD = re.compile(r"(rx|tx|net|acc|app)-\d+")
 
 
 @dataclass(frozen=True)
@@ -192,6 +196,24 @@ def _install_exit_hook() -> None:
         _exit_hook_installed = True
 
 
+def io_thread_ids() -> list[int]:
+    """Native ids of this process's zenoh runtime threads (Linux; empty elsewhere)."""
+    try:
+        tids = os.listdir("/proc/self/task")
+    except OSError:
+        return []
+    found = []
+    for tid in tids:
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as f:
+                name = f.read().strip()
+        except OSError:
+            continue
+        if _IO_THREAD.fullmatch(name):
+            found.append(int(tid))
+    return found
+
+
 class Link:
     """One zenoh session, closed on exit of the ``with`` block.
 
@@ -273,6 +295,18 @@ class Link:
         info = self.session.info
         return len(info.routers_zid()) + len(info.peers_zid())
 
+    def raise_io_priority(self, priority: int) -> str | None:
+        """Put zenoh's runtime threads of this process in SCHED_FIFO ``priority`` (Linux, best effort).
+
+        Every hop wakes a tx thread in the sender and an rx thread in the
+        receiver (which also runs the subscriber callbacks); under normal
+        scheduling each wake-up waits behind whatever else the two cores run,
+        which is most of a hop's tail.  Returns why it failed, or None.
+        """
+        if priority <= 0:
+            return None
+        return set_fifo_priority(io_thread_ids(), priority)
+
     def publish(self, key: str, payload: bytes) -> None:
         publisher = self._publishers.get(key)
         if publisher is None:
@@ -294,10 +328,13 @@ class Link:
             return publisher
 
     def subscribe(self, key: str, callback: Callable[[bytes], None]) -> Any:
-        """Call ``callback(payload)`` on zenoh's thread for each sample; returns the subscriber.
+        """Call ``callback(payload)`` on zenoh's rx thread for each sample; returns the subscriber.
 
-        The callback must be quick (e.g. :meth:`Inbox.put`); an exception in it
-        is logged and the subscription keeps going.
+        The callback runs on the receiving thread itself (``indirect=False``),
+        not handed on to a Python thread of zenoh's: that hand-off is one more
+        thread wake-up per message.  So it must be quick and must not block
+        (e.g. :meth:`Inbox.put`); an exception in it is logged and the
+        subscription keeps going.
         """
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -306,7 +343,7 @@ class Link:
             except Exception:
                 log.exception("subscriber callback for %s failed", key)
 
-        return self._keep(self.session.declare_subscriber(key, on_sample))
+        return self._keep(self.session.declare_subscriber(key, zenoh.handlers.Callback(on_sample, indirect=False)))
 
     def declare_liveliness(self, token_key: str) -> Any:
         """Announce this participant; the token vanishes when the session closes or dies."""

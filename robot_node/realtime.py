@@ -26,7 +26,8 @@ CHECK_EVERY = 50
 
 
 def run(proc: Process) -> int:
-    sc, rt, keys, log = proc.sc, proc.rt, proc.keys, proc.log
+    me = proc.member
+    sc, rt, keys, log = me.sc, proc.rt, me.keys, me.log
     plant = build.make_plant(sc)
     robot = build.make_robot(sc, plant)
     n = plant.dof
@@ -40,12 +41,13 @@ def run(proc: Process) -> int:
 
     inbox = Inbox()
     proc.subscribe_stamped(keys.torque, inbox)
-    proc.go_live()
-    logger = proc.live_logger(names, sc.predictor.name, blueprint=True, flush_interval=1.0)
-    rows = proc.rows("", [("t", 0), ("q", n), ("qd", n), ("tau", n), ("tau_cmd", n), ("safe", 0),
+    me.go_live()
+    # A fleet's layout (one tab per robot) comes from the cloud, which knows them all.
+    logger = proc.live_logger(names, sc.predictor.name, flush_interval=1.0, blueprint=not proc.sc.fleet)
+    rows = me.rows("", [("t", 0), ("q", n), ("qd", n), ("tau", n), ("tau_cmd", n), ("safe", 0),
                           ("lateness", 0), ("t_wake", 0)])
     log.info("waiting for the shim and the cloud")
-    if not proc.wait_for_peers(("shim", "cloud"), rt.startup_timeout_s):
+    if not me.wait_for_peers(("shim", "cloud"), rt.startup_timeout_s):
         if proc.stop.is_set():
             return EXIT_OK
         log.error("shim and cloud not both up within %.0f s", rt.startup_timeout_s)
@@ -59,16 +61,20 @@ def run(proc: Process) -> int:
     refused = tune_for_realtime(fifo_priority=rt.robot_priority)
     if refused:
         log.info("%s: stepping with normal scheduling", refused)
-    proc.status["sched_fifo_priority"] = 0 if refused else rt.robot_priority
+    me.status["sched_fifo_priority"] = 0 if refused else rt.robot_priority
+    refused = proc.link.raise_io_priority(rt.io_priority)
+    if refused:
+        log.info("%s: zenoh I/O threads under normal scheduling", refused)
+    me.status["io_fifo_priority"] = 0 if refused else rt.io_priority
     wall, perf = time.time(), time.perf_counter()
-    proc.set_epoch(wall + rt.start_lead_s)
+    me.set_epoch(wall + rt.start_lead_s)
     perf0 = perf + rt.start_lead_s
     publish = proc.link.publish
-    publish(keys.epoch, encode(Epoch(sc.robot.id, 0, -rt.start_lead_s, -rt.start_lead_s, proc.epoch_unix_s)))
+    publish(keys.epoch, encode(Epoch(sc.robot.id, 0, -rt.start_lead_s, -rt.start_lead_s, me.epoch_unix_s)))
     epoch_seq = 1
     next_epoch = 0.0
     pacer = Pacer(time.perf_counter, rt.spin_s)
-    accept = proc.accept
+    accept = me.accept
     was_safe = False
     diverged_at = None
     overruns = published = 0
@@ -81,7 +87,7 @@ def run(proc: Process) -> int:
             publish(keys.joint_state_raw, encode(m))
         published += len(pending)
         if t >= next_epoch:
-            publish(keys.epoch, encode(Epoch(sc.robot.id, epoch_seq, t, t, proc.epoch_unix_s)))
+            publish(keys.epoch, encode(Epoch(sc.robot.id, epoch_seq, t, t, me.epoch_unix_s)))
             epoch_seq += 1
             next_epoch += rt.epoch_period_s
         items = inbox.drain()
@@ -104,7 +110,7 @@ def run(proc: Process) -> int:
             diverged_at = t
             log.error("diverged at t = %.3f s (|q| or |qd| over %g or not finite)", t, limit)
             break
-    proc.status.update(
+    me.status.update(
         completed=k == steps and diverged_at is None, steps=k, diverged_at=diverged_at,
         wall_time_s=time.perf_counter() - perf0,
         counters={"robot": robot.counters(), "overruns": overruns, "published": published},

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from delaylab.messages import JointState, TorqueCommand
-from delaylab.transport import Inbox, Link, key_expressions, make_config
+from delaylab.transport import Inbox, Link, io_thread_ids, key_expressions, make_config
 from delaylab.wire import decode, encode
 
 REPO = Path(__file__).resolve().parents[1]
@@ -142,6 +142,40 @@ def test_pub_sub_round_trip_over_explicit_tcp():
             robot.publish(k.joint_state, encode(msg._replace(seq=seq)))
         assert wait_until(lambda: len(inbox) >= 500)
         assert [decode(b).seq for b in inbox.drain()] == list(range(1, 501))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="thread names and SCHED_FIFO are Linux's")
+def test_callbacks_run_on_zenohs_io_threads_whose_priority_can_be_raised():
+    """No hand-off to a Python thread per sample: the callback runs on a thread ``raise_io_priority`` covers."""
+    port = free_port()
+    with Link(make_config(listen=[f"tcp/127.0.0.1:{port}"])) as pub, Link(
+        make_config(connect=[f"tcp/127.0.0.1:{port}"])
+    ) as sub:
+        inbox, callback_threads = Inbox(), set()
+
+        def on_payload(payload: bytes) -> None:
+            callback_threads.add(threading.get_native_id())
+            inbox.put(payload)
+
+        sub.subscribe("t/io", on_payload)
+        publish_until_received(pub, "t/io", b"x", inbox)
+        io = io_thread_ids()
+        assert callback_threads and callback_threads <= set(io)
+        assert threading.get_native_id() not in io
+        assert sub.raise_io_priority(0) is None
+        refused = sub.raise_io_priority(1)
+        try:
+            if refused is None:
+                assert all(os.sched_getscheduler(tid) == os.SCHED_FIFO for tid in io)
+            else:
+                assert "SCHED_FIFO 1 refused" in refused
+        finally:
+            for tid in io:  # zenoh's runtime outlives the session: leave this test process as it was
+                try:
+                    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                except OSError:
+                    pass
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER
 
 
 def _start_router(*args: str, cwd: Path | None = None) -> subprocess.Popen:

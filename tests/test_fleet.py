@@ -1,0 +1,190 @@
+"""Fleets: one scenario per robot, scenario bases, and a lockstep fleet run against its robots run alone."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from delaylab import fleet, lockstep, scenario
+from delaylab.cli import main
+from delaylab.scenario import ScenarioError
+
+REPO = Path(__file__).resolve().parents[1]
+FLEET4 = REPO / "scenarios" / "fleet4.yaml"
+PAPER = REPO / "scenarios" / "paper.yaml"
+SHORT = ["duration_s=3", "metrics.transient_s=1"]
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def test_members_take_id_seed_and_their_own_changes():
+    sc = scenario.load(FLEET4)
+    members = scenario.fleet_members(sc)
+    assert [m.robot.id for m in members] == ["arm0", "arm1", "arm2", "arm3"]
+    assert [m.seed for m in members] == [sc.seed + i for i in range(4)]
+    assert all(not m.fleet for m in members)
+    assert members[0].network.measurement.delay.high == 0.2 and members[1].network.measurement.delay.high == 0.1
+    assert members[2].network.measurement.delay.kind == "lognormal"  # `set` replaces: the preset's delay, not paper's
+    assert members[2].network.command.loss.kind == "gilbert_elliott"
+    assert members[3].robot.q0 == [-0.1, 0.2] and members[0].robot.q0 == sc.robot.q0
+    # Nothing else differs from the base scenario.
+    base = sc.model_dump(exclude={"fleet", "seed", "robot", "network"})
+    assert members[0].model_dump(exclude={"fleet", "seed", "robot", "network"}) == base
+    assert members[0].network.command == sc.network.command
+    assert sc.resolve(members[0].physics.model) == sc.resolve(sc.physics.model)
+
+
+def test_without_a_fleet_the_scenario_is_its_only_member():
+    sc = scenario.load(PAPER)
+    assert scenario.fleet_members(sc) == [sc]
+
+
+@pytest.mark.parametrize(
+    "fleet_yaml,needle",
+    [
+        ("[{id: a}, {id: a}]", "robot ids must be unique, repeated: ['a']"),
+        ("[{id: 'a/b'}]", "fleet.0.id: String should match pattern"),
+        ("[{id: a, set: {realtime.spin_s: 0}}]", "'realtime.spin_s' cannot differ between robots"),
+        ("[{id: a, set: {cloud.rate_hz: 500}}]", "'cloud.rate_hz' cannot differ between robots"),
+        ("[{id: a, set: {robot.id: b}}]", "'robot.id' cannot differ between robots"),
+        ("[{id: a, seed: -1}]", "fleet.0.seed: Input should be greater than or equal to 0"),
+        ("[{id: a}, {id: b, set: {predictor.Kb: 0}}]", "fleet.1.set: predictor.pid.Kb"),
+        ("[{id: a, set: {shadows.3.K_prime: 1}}]", "fleet.0.set: shadows.3.K_prime: shadows.3 is not an index of a list of 1"),
+    ],
+)
+def test_bad_fleets_name_the_entry(tmp_path, fleet_yaml, needle):
+    path = write(tmp_path / "f.yaml", f"base: paper.yaml\nfleet: {fleet_yaml}\n")
+    (tmp_path / "paper.yaml").write_text(PAPER.read_text().replace("../models", str(REPO / "models")))
+    with pytest.raises(ScenarioError) as err:
+        scenario.fleet_members(scenario.load(path))
+    assert needle in str(err.value)
+
+
+def test_base_merges_sections_field_by_field(tmp_path):
+    write(tmp_path / "a.yaml", "seed: 3\npredictor: {kind: pid, Ka: 10, alpha: 2}\nshadows: [{kind: high_gain, name: h}]\n")
+    write(tmp_path / "b.yaml", "base: a.yaml\npredictor: {alpha: 4}\nshadows: []\n")
+    sc = scenario.load(tmp_path / "b.yaml", ["seed=5"])
+    assert (sc.seed, sc.predictor.Ka, sc.predictor.alpha, sc.shadows) == (5, 10.0, 4.0, [])
+
+
+def test_bad_bases(tmp_path):
+    write(tmp_path / "loop.yaml", "base: loop.yaml\n")
+    write(tmp_path / "far.yaml", "base: ../paper.yaml\n")
+    write(tmp_path / "gone.yaml", "base: nowhere.yaml\n")
+    for name, needle in [("loop", "includes itself"), ("far", "same folder"), ("gone", "cannot read scenario")]:
+        with pytest.raises(ScenarioError, match=needle):
+            scenario.load(tmp_path / f"{name}.yaml")
+
+
+def test_fleet_metrics_take_the_worst_robot():
+    sc = scenario.load(FLEET4)
+    per = {"arm0": {"verdict": "ok", "tracking_rms": 0.02, "prediction_rms": 1e-5, "convergence_time_s": 2.0},
+           "arm1": {"verdict": "diverged", "tracking_rms": 0.03, "prediction_rms": 1e-6, "convergence_time_s": None},
+           "arm2": {"verdict": "expectations_failed", "tracking_rms": 0.01, "prediction_rms": 3e-5,
+                    "convergence_time_s": 1.0}}
+    m = fleet.fleet_metrics(sc, per)
+    assert m["verdict"] == "diverged"
+    assert m["worst"]["tracking_rms"] == {"value": 0.03, "robot": "arm1"}
+    assert m["worst"]["prediction_rms"] == {"value": 3e-5, "robot": "arm2"}
+    assert m["worst"]["convergence_time_s"] == {"value": None, "robot": None}  # arm1 never converged
+    assert fleet.fleet_metrics(sc, {"arm0": per["arm0"]})["verdict"] == "ok"
+
+
+def test_lockstep_fleet_is_its_robots_run_alone(tmp_path):
+    """`delaylab run` of a fleet writes each robot's results, identical to that robot's scenario run by itself."""
+    out = tmp_path / "f"
+    code = main(["run", str(FLEET4), "--out", str(out), "--quiet", *(f"--set={s}" for s in SHORT)])
+    assert code == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert list(m["robots"]) == ["arm0", "arm1", "arm2", "arm3"] and m["verdict"] == "ok"
+    members = scenario.fleet_members(scenario.load(FLEET4, SHORT))
+    alone = lockstep.run(members[2])
+    assert m["robots"]["arm2"]["tracking_rms"] == alone.metrics["tracking_rms"]
+    assert m["robots"]["arm2"]["robot_id"] == "arm2" and m["robots"]["arm2"]["seed"] == members[2].seed
+    with np.load(out / "arm2" / "timeseries.npz") as z:
+        np.testing.assert_array_equal(z["q"], alone.timeseries["q"])
+    # Each robot has its own delay process: the seeds differ, so do the delays.
+    with np.load(out / "arm0" / "timeseries.npz") as a, np.load(out / "arm1" / "timeseries.npz") as b:
+        assert not np.array_equal(a["effective_delay"], b["effective_delay"])
+    assert (out / "recording.rrd").is_file()
+
+
+def test_fleet_recording_holds_every_robot_under_its_prefix(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from tests.test_recording import scalars
+
+    out = tmp_path / "f"
+    assert main(["run", str(FLEET4), "--out", str(out), "--quiet", *(f"--set={s}" for s in SHORT)]) == 0
+    [entry] = RrdReader(out / "recording.rrd").recordings()
+    store = RrdReader(out / "recording.rrd").stream().collect()
+    for rid in ("arm0", "arm3"):
+        with np.load(out / rid / "timeseries.npz") as z:
+            t, v = scalars(store, f"/robots/{rid}/joint/joint1/q")
+            np.testing.assert_allclose(t, z["t"], atol=1e-9)
+            np.testing.assert_array_equal(v, z["q"][:, 0])
+            t, v = scalars(store, f"/robots/{rid}/joint/joint2/q_hat/pid")
+            np.testing.assert_array_equal(v, z["q_hat_pid"][:, 1])
+
+
+def test_up_serves_four_robots_from_one_cloud(tmp_path):
+    """scenarios/fleet4.yaml in real time: four robot processes, one shim, one cloud; each robot tracks.
+
+    Per robot against its own lockstep run: tracking RMS within 5 % (over 10 s it is the decay of
+    q(0) - q_d(0), which milliseconds of transport cannot change).  Prediction RMS under half the
+    scenario's convergence band (5e-3 rad), not a ratio to lockstep: six processes share two cores, and
+    the transport's tail (measured p99 8-22 ms per hop, stalls up to ~0.1-0.3 s) lands on whichever
+    robot it lands on; measured 0.35-17x lockstep, largest for the Wi-Fi robot (README "Many robots").
+    """
+    import subprocess
+    import sys
+
+    from tests.test_realtime import entities, processes_mentioning
+
+    sets = ["duration_s=10", "metrics.transient_s=5"]
+    out = tmp_path / "rt"
+    res = subprocess.run([sys.executable, "-m", "delaylab", "up", str(FLEET4), "--out", str(out), "--quiet",
+                          *(f"--set={s}" for s in sets)], capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr[-3000:]
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["verdict"] == "ok" and m["partial"] is False and list(m["robots"]) == ["arm0", "arm1", "arm2", "arm3"]
+    cloud = json.loads((out / "cloud.json").read_text())
+    assert cloud["robots"] == ["arm0", "arm1", "arm2", "arm3"]
+    for member in scenario.fleet_members(scenario.load(FLEET4, sets)):
+        rid = member.robot.id
+        r = m["robots"][rid]
+        lock = lockstep.run(member).metrics
+        assert r["robot_id"] == rid and r["verdict"] == "ok", rid
+        assert r["tracking_rms"] == pytest.approx(lock["tracking_rms"], rel=0.05), rid
+        assert r["prediction_rms"] < 0.5 * member.metrics.convergence_band, rid
+        assert r["robot"]["watchdog_safe_s"] < 0.3, rid
+        # One cloud process served it, in its own namespace: its status sits in the robot's folder.
+        status = json.loads((out / rid / "cloud.json").read_text())
+        assert status["pid"] == cloud["pid"] and status["robot_id"] == rid
+        assert json.loads((out / rid / "robot.json").read_text())["robot_id"] == rid
+    # Each robot's own delay process: arm3's steady 30 ms link, arm1's 0-0.1 s, arm0's 0-0.2 s.
+    delays = {rid: m["robots"][rid]["realtime"]["shim_delay"]["measurement"] for rid in m["robots"]}
+    assert delays["arm3"]["p50"] == pytest.approx(0.03, abs=0.002)
+    assert delays["arm1"]["p99"] < 0.11 < delays["arm0"]["p99"]
+    merged = entities(out / "recording.rrd")
+    for rid in m["robots"]:
+        assert {f"/robots/{rid}/joint/joint1/q", f"/robots/{rid}/joint/joint1/q_hat/pid",
+                f"/robots/{rid}/shim/measurement/delay"} <= merged
+    assert processes_mentioning(str(out)) == []
+
+
+def test_fleet_processes_refuse_unknown_robots(tmp_path):
+    import subprocess
+    import sys
+
+    for module, extra, needle in [("robot_node", [], "name it with --robot"),
+                                  ("cloud_node", ["--robot", "arm9"], "--robot arm9: not a robot of this scenario")]:
+        res = subprocess.run([sys.executable, "-m", module, str(FLEET4), "--out", str(tmp_path), *extra],
+                             capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2 and needle in res.stderr, res.stderr
