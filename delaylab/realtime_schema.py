@@ -32,9 +32,9 @@ class RealtimeSpec(_Strict):
     # scheduling); 0 = never ask.  Under load it cuts the tick jitter p99 from ~0.5-1 ms to ~40 us.
     robot_priority: Annotated[int, Field(ge=0, le=99)] = 50
     shim_priority: Annotated[int, Field(ge=0, le=99)] = 45  # the shim's delivery loop, SCHED_FIFO as robot_priority
-    # SCHED_FIFO priority of every process's zenoh I/O threads (45 halves the transport's p99 for one robot), best
-    # effort; 0 = never ask, the default: with the shim's loop also raised, a fleet's cloud starves on 2 cores.
-    io_priority: Annotated[int, Field(ge=0, le=99)] = 0
+    # SCHED_FIFO priority of every process's zenoh I/O threads, best effort; 0 = never ask.  Each hop wakes a tx
+    # thread in the sender and an rx thread in the receiver: at 45 they no longer queue behind the cloud's tick.
+    io_priority: Annotated[int, Field(ge=0, le=99)] = 45
     future_tolerance_s: NonNegFloat = 0.05  # a message stamped further ahead than this is dropped (clock skew) [s]
     log_rate_hz: PosFloat = 50.0  # live recording rate of each quantity [Hz]
     stop_grace_s: PosFloat = 5.0  # `up`: SIGTERM, then SIGKILL after this long [s]
