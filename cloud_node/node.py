@@ -73,13 +73,14 @@ class CloudNode:
             if new is not None:
                 if self.awaiting_first:
                     self._start_from(now, new)
+                _, _, t_sample, _, y = new
                 for p in self.active:
-                    p.correct(now, new.t_sample, new.q)
+                    p.correct(now, t_sample, y)
         self.trajectory.stacked(now, self._desired)
-        self.seq += 1
+        seq = self.seq = self.seq + 1
         if not self.awaiting_first:
-            self.u = self.controller.command(self._x_d, self._qdd_d, self.predictor.x)
-        return [TorqueCommand(self.robot_id, self.seq, now, now, self.u)]
+            u = self.u = self.controller.command(self._x_d, self._qdd_d, self.predictor.x)
+        return [TorqueCommand(self.robot_id, seq, now, now, u)]
 
     @property
     def effective_delay_sample_time(self) -> float:

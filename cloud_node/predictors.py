@@ -37,6 +37,7 @@ class PredictionHistory:
         self.horizon_s = float(horizon_s)
         self._t: list[float] = []
         self._x = np.empty((capacity, width))
+        self._rows = list(self._x)  # a view per row, made once: indexing _x would make one per tick
         self._c_t: list[float] = []  # tick times at which the correction changed
         self._c: list[list[float]] = []  # the correction set at each of those times
         self._no_correction = [0.0] * width
@@ -53,10 +54,10 @@ class PredictionHistory:
     def new_row(self, t: float) -> np.ndarray:
         """A new newest entry at t; the caller writes the prediction into the returned row."""
         i = len(self._t)
-        if i == self._x.shape[0]:
+        if i == len(self._rows):
             i = self._make_room(t)
         self._t.append(t)
-        return self._x[i]
+        return self._rows[i]
 
     def set_last_correction(self, c: np.ndarray) -> None:
         """The correction applied from the newest entry's time on (kept as a list of floats)."""
@@ -71,6 +72,7 @@ class PredictionHistory:
         keep_from = bisect_right(self._t, t - self.horizon_s) - 1
         if keep_from < len(self._t) // 2:
             self._x = np.concatenate([self._x, np.empty_like(self._x)])
+            self._rows = list(self._x)
             return len(self._t)
         n = len(self._t) - keep_from
         self._x[:n] = self._x[keep_from:]
@@ -160,6 +162,8 @@ class _IntegratingPredictor(_Prediction):
         self._x2 = self.x[dof:]
         self._tmp = np.zeros(dof)
         self._step = np.hstack([np.eye(2 * dof), np.zeros((2 * dof, 1))])
+        self._joints = np.arange(dof)
+        self._step_diag = 0.0  # the h on the step matrix's upper-right diagonal
         self._step_h = math.nan  # the h the step matrix holds (NaN: none, rebuild at the next step)
         self._step_tol = 0.0
         self._x_next = np.zeros(2 * dof)
@@ -182,18 +186,22 @@ class _IntegratingPredictor(_Prediction):
     def _build_step(self, h: float) -> None:
         """The affine map of one model-free step of length h under the held correction."""
         n = self.n
-        if h != self._step[0, n]:
-            joints = np.arange(n)
-            self._step[joints, n + joints] = h
+        if h != self._step_diag:
+            self._step[self._joints, n + self._joints] = h
+            self._step_diag = h
         c = self.c.tolist()
-        c1, c2 = c[:n], c[n:]
-        self._step[:, -1] = [h * (a + h * b) for a, b in zip(c1, c2)] + [h * b for b in c2]
+        offset = [0.0] * (2 * n)
+        for j in range(n):
+            c2 = c[n + j]
+            offset[j] = h * (c[j] + h * c2)
+            offset[n + j] = h * c2
+        self._step[:, -1] = offset
         self._step_h = h
         self._step_tol = self.STEP_RTOL * h
 
     def advance_to(self, t: float, u: np.ndarray) -> None:
         span = t - self.t
-        if self.model is None and abs(span - self._step_h) <= self._step_tol:
+        if abs(span - self._step_h) <= self._step_tol and self.model is None:
             # The usual tick: one model-free step of the precomputed length.
             row = self.history.new_row(t)
             self._step.dot(self._xa, row)

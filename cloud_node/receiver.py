@@ -46,32 +46,31 @@ class MeasurementReceiver:
     def offer(self, inbox) -> object | None:
         """Consider the messages delivered this tick; return the newly held one, or None if unchanged."""
         new = None
-        seen, ring = self._seen, self._ring
+        held = self.held
+        seen = self._seen
         for msg in inbox:
-            q = msg.q
+            robot_id, seq, t_sample, _, q = msg
             # The sum of the elements is finite exactly when all of them are (short of overflow at 1e308).
-            if msg.robot_id != self.robot_id or q.shape != self._shape or not isfinite(sum(q.tolist())):
+            if robot_id != self.robot_id or q.shape != self._shape or not isfinite(sum(q.tolist())):
                 self.rejected += 1
                 continue
-            seq = msg.seq
             if seq in seen:
                 self.duplicate += 1
                 continue
             # Remember seq, forgetting the one offered SEEN messages ago.
-            i = self._n_seen % self.SEEN
+            ring, i = self._ring, self._n_seen % self.SEEN
             old = ring[i]
             if old is not None:
                 seen.discard(old)
             ring[i] = seq
             seen.add(seq)
             self._n_seen += 1
-            held = new if new is not None else self.held
-            if self.freshest and held is not None and msg.t_sample <= held.t_sample:
+            if self.freshest and held is not None and t_sample <= held.t_sample:
                 self.stale += 1
             else:
                 if new is not None:
                     self.stale += 1
-                new = msg
+                new = held = msg
         if new is not None:
             self.accepted += 1
             self.held = new

@@ -42,6 +42,7 @@ class Sinusoid(_Trajectory):
         self._tone[n:2 * n, 2] = self._aw
         self._tone[2 * n:, 1] = self._aww
         self._basis = np.array([1.0, 0.0, 0.0])
+        self._basis_mv = memoryview(self._basis)  # item writes through a memoryview skip numpy's scalar setitem
 
     def __call__(self, t: float):
         if self._shared:
@@ -56,10 +57,10 @@ class Sinusoid(_Trajectory):
         if not self._shared:
             return np.concatenate(self(t), out=out)
         arg = self._w0 * t + self._p0
-        basis = self._basis
+        basis = self._basis_mv
         basis[1] = math.sin(arg)
         basis[2] = math.cos(arg)
-        return self._tone.dot(basis, out)
+        return self._tone.dot(self._basis, out)
 
 
 class MultiSine(_Trajectory):

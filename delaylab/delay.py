@@ -386,6 +386,8 @@ class Channel:
             raise ValueError("duplicate > 0 needs an rng")
         self.delay = delay
         self._sample = delay.sample
+        # A constant delay is added without calling its sample (the command channel's usual zero).
+        self._constant = delay.value if type(delay) is ConstantDelay else None
         self.fifo = ordering == "fifo"
         self._loss = loss
         self._lbuf: list = []
@@ -419,7 +421,19 @@ class Channel:
         """Put one message into the channel at its send time (nondecreasing across calls)."""
         key = self._key
         self._key = key + 2
-        self._put(msg, t_send, key)
+        if self._loss is None:
+            # ``_put`` inlined for the usual lossless copy: one call less per message.
+            constant = self._constant
+            arrival = t_send + (constant if constant is not None else self._sample(t_send))
+            if arrival >= self._last_arrival:
+                self._last_arrival = arrival
+                self._inorder.append((arrival, key, t_send, msg))
+            elif self.fifo:
+                self._inorder.append((self._last_arrival, key, t_send, msg))
+            else:
+                heappush(self._heap, (arrival, key, t_send, msg))
+        else:
+            self._put(msg, t_send, key)
         if self._p_dup:
             i = self._di
             if i == len(self._dbuf):
@@ -455,21 +469,37 @@ class Channel:
         """Every message whose arrival time is at or before ``now``, in arrival order."""
         limit = now + TIME_EPS
         dq, h = self._inorder, self._heap
-        # Each source is in (arrival, key) order, so the due copies of both, sorted, are the merge.
         if dq and dq[0][0] <= limit:
-            due = [dq.popleft()]
-            while dq and dq[0][0] <= limit:
-                due.append(dq.popleft())
-            if h and h[0][0] <= limit:
-                while h and h[0][0] <= limit:
-                    due.append(heappop(h))
-                due.sort()
+            first = dq.popleft()
         elif h and h[0][0] <= limit:
-            due = [heappop(h)]
-            while h and h[0][0] <= limit:
-                due.append(heappop(h))
+            first = heappop(h)
         else:
             return []
+        if (dq and dq[0][0] <= limit) or (h and h[0][0] <= limit):
+            return self._deliver_many(first, limit)
+        # The usual case: a single copy due.
+        k = first[1] >> 1
+        if k < self._newest:
+            self.reordered += 1
+        else:
+            self._newest = k
+        self.delivered += 1
+        log = self._delivered_log
+        log.append(first)
+        if len(log) >= BLOCK:
+            self._flush()
+        return [first[3]]
+
+    def _deliver_many(self, first: tuple, limit: float) -> list:
+        """``deliver`` when more than one copy is due: ``first`` and the rest, merged in (arrival, key) order."""
+        dq, h = self._inorder, self._heap
+        due = [first]
+        while dq and dq[0][0] <= limit:
+            due.append(dq.popleft())
+        while h and h[0][0] <= limit:
+            due.append(heappop(h))
+        # Each source is in (arrival, key) order and keys are unique, so sorting the due copies merges them.
+        due.sort()
         out = []
         newest = self._newest
         for _, key, _, msg in due:

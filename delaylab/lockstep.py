@@ -15,6 +15,7 @@ deterministic: the same scenario and seed give bit-identical results.
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import dataclass
 
@@ -24,7 +25,7 @@ from delaylab import build, delay
 from delaylab.metrics import compute_metrics
 from delaylab.scenario import Scenario, ScenarioError
 
-# The divergence check runs every this many steps, on the rows recorded since the last one.
+# The divergence check runs after every CHECK_EVERY + 1 steps, on the rows recorded since the last one.
 CHECK_EVERY = 50
 # Cumulative impairment counters per channel, sampled at every divergence check (20 Hz at 1 kHz): the
 # timeseries' shim_<counter>_<channel>_counts and the recording's shim/<channel>_counts/<counter>.
@@ -85,34 +86,44 @@ def run(sc: Scenario) -> RunResult:
     held_from = []
     held = None
     receiver = cloud.receiver
+    q_d = cloud.q_d
+    cloud_tick, robot_tick = cloud.tick, robot.tick
+    meas_send, meas_deliver, cmd_send, cmd_deliver = meas.send, meas.deliver, cmd.send, cmd.deliver
+    times = t.tolist()
     diverged_at = None
-    last_check = 0
     k = 0
-    for k, now in enumerate(t.tolist()):
-        if k % every == 0:
-            for c in cloud.tick(now, meas.deliver(now)):
-                cmd.send(c, now)
-        Q[k] = qpos
-        QD[k] = qvel
-        QDES[k] = cloud.q_d
-        TAU_CMD[k] = cloud.u
-        if receiver.held is not held:
-            held = receiver.held
-            held_from.append((k, held))
-        for xh, x in rows:
-            xh[k] = x
-        for m in robot.tick(now, cmd.deliver(now)):
-            meas.send(m, m.t_send)
-        TAU[k] = robot.tau_applied
-        if k - last_check >= CHECK_EVERY:
-            for name, channel in (("measurement", meas), ("command", cmd)):
-                counts[name].append((now, *(getattr(channel, c) for c in IMPAIRMENTS)))
-            diverged_at = _check(t, Q, QD, QH, QDH, cloud, last_check, k + 1, limit)
-            last_check = k + 1
+    # The loop allocates no reference cycles: the cyclic collector only costs time in it.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        # Blocks of CHECK_EVERY + 1 steps, each followed by the divergence check on its rows.
+        for lo in range(0, steps, CHECK_EVERY + 1):
+            hi = min(lo + CHECK_EVERY + 1, steps)
+            for k, now in enumerate(times[lo:hi], lo):
+                if k % every == 0:
+                    for c in cloud_tick(now, meas_deliver(now)):
+                        cmd_send(c, now)
+                Q[k] = qpos
+                QD[k] = qvel
+                QDES[k] = q_d
+                TAU_CMD[k] = cloud.u
+                if receiver.held is not held:
+                    held = receiver.held
+                    held_from.append((k, held))
+                for xh, x in rows:
+                    xh[k] = x
+                for m in robot_tick(now, cmd_deliver(now)):
+                    meas_send(m, m.t_send)
+                TAU[k] = robot.tau_applied
+            if hi - lo == CHECK_EVERY + 1:
+                for name, channel in (("measurement", meas), ("command", cmd)):
+                    counts[name].append((times[k], *(getattr(channel, c) for c in IMPAIRMENTS)))
+            diverged_at = _check(t, Q, QD, QH, QDH, cloud, lo, hi, limit)
             if diverged_at is not None:
                 break
-    else:
-        diverged_at = _check(t, Q, QD, QH, QDH, cloud, last_check, steps, limit)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
     for (k0, msg), (k1, _) in zip(held_from, [*held_from[1:], (k + 1, None)]):
         Y[k0:k1] = msg.q
         Y_T[k0:k1] = msg.t_sample

@@ -45,6 +45,8 @@ class RobotNode:
         self._tau_buf[:] = 0.0
         self.tau_applied = self._tau_buf
         self._q = plant.q
+        self._step = plant.step
+        self._dt = plant.dt
         self.cmd_seq = -1
         self.seq = -1
         self.steps = 0
@@ -70,8 +72,9 @@ class RobotNode:
         newest = None
         for cmd in inbox:
             tau = cmd.tau
+            values = tau.tolist()
             # The sum of the elements is finite exactly when all of them are (short of overflow at 1e308).
-            if cmd.robot_id != self.robot_id or tau.shape != self._shape or not isfinite(sum(tau.tolist())):
+            if cmd.robot_id != self.robot_id or tau.shape != self._shape or not isfinite(sum(values)):
                 self.dropped_commands += 1
             elif cmd.seq <= self.cmd_seq or now - cmd.t_sample > self.watchdog_timeout:
                 self.stale_commands += 1
@@ -79,11 +82,10 @@ class RobotNode:
                 self.cmd_seq = cmd.seq
                 self.tau_commanded = tau
                 self.last_command_time = now
-                if self.safe:
-                    self.safe = False
-                newest = tau
+                self.safe = False
+                newest, newest_values = tau, values
         if newest is not None:
-            self.tau_applied = self.plant.clamp(newest, out=self._tau_buf)
+            self.tau_applied = self.plant.clamp(newest, out=self._tau_buf, values=newest_values)
 
     def tick(self, now: float, inbox: list[TorqueCommand]) -> list[JointState]:
         """Apply the newest command over [now, now + dt), step, and publish q(now + dt) if due."""
@@ -98,10 +100,10 @@ class RobotNode:
                 self.cmd_seq = -1
             self.safe_steps += 1
             self.tau_applied = self.plant.clamp(-self.safe_damping * self.plant.qd)
-        self.plant.step(self.tau_applied)
-        self.steps += 1
-        if self.steps % self.publish_every:
+        self._step(self.tau_applied)
+        steps = self.steps = self.steps + 1
+        if steps % self.publish_every:
             return []
-        self.seq += 1
-        t = now + self.plant.dt
-        return [JointState(self.robot_id, self.seq, t, t, self._q.copy())]
+        seq = self.seq = self.seq + 1
+        t = now + self._dt
+        return [JointState(self.robot_id, seq, t, t, self._q.copy())]

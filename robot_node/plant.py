@@ -61,6 +61,7 @@ class Plant:
         """Cache the MjData array views: each attribute access builds a new numpy view (~0.2 us)."""
         d = self.data
         self._qpos, self._qvel, self._ctrl, self._qfrc = d.qpos, d.qvel, d.ctrl, d.qfrc_applied
+        self._qfrc_mv = memoryview(self._qfrc)
 
     def reset(self, q0=None, qd0=None) -> None:
         mujoco.mj_resetData(self.model, self.data)
@@ -87,12 +88,14 @@ class Plant:
     def time(self) -> float:
         return self.data.time
 
-    def clamp(self, tau: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    def clamp(self, tau: np.ndarray, out: np.ndarray | None = None, values: list | None = None) -> np.ndarray:
         """Torque limited to the actuators' ctrlrange (np.maximum/minimum: several times cheaper than np.clip).
 
-        A torque inside every joint's range (the usual case, tested on Python floats) is only copied.
+        A torque inside every joint's range (the usual case, tested on Python floats: ``values``,
+        ``tau.tolist()`` if the caller has it already) is only copied.
         """
-        values = tau.tolist()
+        if values is None:
+            values = tau.tolist()
         if min(values) >= self._inside_low and max(values) <= self._inside_high:
             if out is None:
                 return tau.copy()
@@ -106,9 +109,11 @@ class Plant:
         if tau is not self._ctrl:
             self._ctrl[...] = tau
         if self.env_sine:
-            # On Python floats: cheaper than two ufunc calls for a few joints.
-            minus_sine = -self.env_sine
-            self._qfrc[...] = [minus_sine * math.sin(q) for q in self._qpos.tolist()]
+            # Element by element on Python floats into a memoryview of qfrc_applied: cheaper than
+            # two ufunc calls, or than converting a list, for a few joints.
+            minus_sine, qfrc = -self.env_sine, self._qfrc_mv
+            for i, q in enumerate(self._qpos.tolist()):
+                qfrc[i] = minus_sine * math.sin(q)
         mujoco.mj_step(self.model, self.data)
 
     def inertia(self, q) -> np.ndarray:

@@ -416,3 +416,30 @@ def test_deliver_matches_a_sort_of_everything_in_flight():
     arrival, delay = ch.delivery_log()
     np.testing.assert_array_equal(arrival, [a for _, a in want])
     assert len(delay) == len(want) and np.all(delay >= 0.0) and np.all(delay <= 0.05 + 1e-12)
+
+
+@pytest.mark.parametrize("make", [lambda: D.UniformDelay(0.0, 0.05, rng(7)), lambda: D.ConstantDelay(0.002)])
+@pytest.mark.parametrize("ordering", ["independent", "fifo"])
+def test_lossless_send_and_single_delivery_match_the_general_path(make, ordering):
+    """The inlined lossless ``send`` and single-copy ``deliver`` against the general ``_put`` and ``_deliver_many``."""
+    fast, slow = D.Channel(make(), ordering), D.Channel(make(), ordering)
+    got, want = [], []
+    for k in range(3000):
+        now, limit = k * 1e-3, k * 1e-3 + D.TIME_EPS
+        fast.send(k, now)
+        slow._put(k, now, slow._key)
+        slow._key += 2
+        got += fast.deliver(now)
+        dq, h = slow._inorder, slow._heap
+        heads = [e for e in ([dq[0]] if dq else []) + ([h[0]] if h else []) if e[0] <= limit]
+        if heads:
+            first = min(heads)
+            if dq and dq[0] is first:
+                dq.popleft()
+            else:
+                D.heappop(h)
+            want += slow._deliver_many(first, limit)
+    assert got == want and len(got) > 2500
+    assert fast.stats() == slow.stats()
+    for a, b in zip(fast.delivery_log(), slow.delivery_log()):
+        np.testing.assert_array_equal(a, b)

@@ -170,3 +170,21 @@ def test_plant_clamp_equals_np_clip(paper_yaml):
         np.testing.assert_array_equal(plant.clamp(tau), want)
         assert plant.clamp(tau, out=out) is out
         np.testing.assert_array_equal(out, want)
+
+
+def test_runs_of_whole_check_blocks_and_the_counts_schedule(paper_yaml):
+    """A run of exactly two check blocks completes (the last check has rows to look at) and the impairment
+    counts are sampled at the end of every full block of CHECK_EVERY + 1 steps."""
+    block = lockstep.CHECK_EVERY + 1
+    r = run(paper_yaml, f"duration_s={2 * block * 1e-3}")
+    assert r.metrics["steps"] == 2 * block and r.metrics["verdict"] == "ok"
+    np.testing.assert_array_equal(r.timeseries["shim_t_measurement_counts"], r.timeseries["t"][[block - 1, 2 * block - 1]])
+
+
+def test_plant_clamp_takes_the_callers_float_values(paper_yaml):
+    from delaylab import build
+
+    plant = build.make_plant(scenario.load(paper_yaml, SHORT))
+    for tau in ([0.3, -0.2], [12.0, 0.0], [np.nan, 1.0]):
+        tau = np.array(tau)
+        np.testing.assert_array_equal(plant.clamp(tau, values=tau.tolist()), plant.clamp(tau))

@@ -54,3 +54,11 @@ def test_environment_force_and_torque_enter_dynamics(root):
 def test_torque_limits_from_model(root):
     plant = Plant(root / "models" / "arm2.xml")
     np.testing.assert_array_equal(plant.clamp(np.array([50.0, -50.0])), [10.0, -10.0])
+
+
+def test_sine_force_written_per_joint_equals_the_vector_formula(root):
+    plant = Plant(root / "models" / "arm2.xml", env_sine=0.05)
+    q0 = np.array([0.4, -0.3])
+    plant.reset(q0)
+    plant.step(np.zeros(2))
+    np.testing.assert_array_equal(plant.data.qfrc_applied, -0.05 * np.sin(q0))
