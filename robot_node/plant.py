@@ -138,18 +138,19 @@ class Plant:
 
         For drawing the true, predicted and delayed arms in the recording.
         """
-        q_batch = np.atleast_2d(q_batch)
+        q_batch = np.atleast_2d(np.asarray(q_batch, dtype=np.float64))
         s = self._scratch
         m = self.model
-        bodies = [int(m.jnt_bodyid[j]) for j in range(m.njnt)]
+        bodies = np.array([int(m.jnt_bodyid[j]) for j in range(m.njnt)])
         site = m.nsite - 1
-        out = np.zeros((len(q_batch), len(bodies) + 1, 3))
-        for i, q in enumerate(q_batch):
-            if not np.all(np.isfinite(q)):
-                out[i] = np.nan
-                continue
-            s.qpos[:] = q
-            mujoco.mj_kinematics(m, s)
-            out[i, :-1] = s.xpos[bodies]
-            out[i, -1] = s.site_xpos[site] if site >= 0 else s.xpos[bodies[-1]]
+        out = np.full((len(q_batch), len(bodies) + 1, 3), np.nan)
+        finite = np.flatnonzero(np.isfinite(q_batch).all(axis=1))
+        qpos, xpos, kinematics = s.qpos, s.xpos, mujoco.mj_kinematics
+        tip = s.site_xpos[site] if site >= 0 else None
+        for i in finite.tolist():
+            qpos[:] = q_batch[i]
+            kinematics(m, s)
+            row = out[i]
+            row[:-1] = xpos[bodies]
+            row[-1] = tip if tip is not None else xpos[bodies[-1]]
         return out

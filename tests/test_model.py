@@ -62,3 +62,17 @@ def test_sine_force_written_per_joint_equals_the_vector_formula(root):
     plant.reset(q0)
     plant.step(np.zeros(2))
     np.testing.assert_array_equal(plant.data.qfrc_applied, -0.05 * np.sin(q0))
+
+
+def test_chain_points_are_the_forward_kinematics_of_each_row(root):
+    """Drawn arm poses: joint origins and tip from the paper's l1 = l2 = 0.5 m geometry; non-finite rows are NaN."""
+    plant = Plant(root / "models" / "arm2.xml")
+    q = np.random.default_rng(3).uniform(-3, 3, size=(50, 2))
+    q[7] = [np.nan, 0.1]
+    pts = plant.chain_points(q)
+    assert pts.shape == (50, 3, 3) and np.isnan(pts[7]).all()
+    ok = np.isfinite(q).all(axis=1)
+    elbow = 0.5 * np.stack([np.cos(q[:, 0]), np.sin(q[:, 0])], axis=1)
+    tip = elbow + 0.5 * np.stack([np.cos(q[:, 0] + q[:, 1]), np.sin(q[:, 0] + q[:, 1])], axis=1)
+    np.testing.assert_allclose(pts[ok, 1, :2] - pts[ok, 0, :2], elbow[ok], atol=1e-12)
+    np.testing.assert_allclose(pts[ok, 2, :2] - pts[ok, 0, :2], tip[ok], atol=1e-12)
