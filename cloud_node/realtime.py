@@ -159,9 +159,8 @@ def run(proc: Process) -> int:
     while not proc.stop.is_set():
         deadline = j * period
         now = pacer.wait_until(deadline)
-        lateness = now - deadline
         waiting = False
-        for r in robots:
+        for i, r in enumerate(robots):
             if r.finished:
                 continue
             if r.offset is None:
@@ -177,7 +176,8 @@ def run(proc: Process) -> int:
                     r.finished = True
                     r.member.status["error"] = "no epoch"
                     continue
-            t = now + r.offset
+            # A fleet's robots are ticked one after another: each at the time its own tick starts.
+            t = (now if i == 0 else clock()) + r.offset
             if t > r.end:
                 r.finished = r.completed = True
                 continue
@@ -186,7 +186,7 @@ def run(proc: Process) -> int:
                     waiting = True
                     continue
                 r.start(t)
-            r.tick(t, lateness, publish)
+            r.tick(t, t - r.offset - deadline, publish)
         if not waiting and all(r.finished for r in robots):
             break
         j += 1

@@ -84,7 +84,8 @@ def run_lockstep(sc, out: Path, *, recording: bool = True, viewer: str | None = 
     if recording:
         # One recording id across the fleet, each robot's entities under robots/<id>/, one tab per robot.
         recording_id = f"{sc.name}-{uuid.uuid4().hex[:12]}"
-        layout = [(f"robots/{m.robot.id}/", r.plant.dof, r.plant.joint_names) for m, r in results]
+        layout = [(f"robots/{m.robot.id}/", r.plant.dof, r.plant.joint_names, [p.name for p in r.cloud.predictors])
+                  for m, r in results]
         parts = []
         for i, (member, result) in enumerate(results):
             parts.append(out / member.robot.id / "recording.rrd")

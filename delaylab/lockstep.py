@@ -198,7 +198,8 @@ def record(result: RunResult, sc: Scenario, *, save=None, viewer=None, recording
     """Write the run to one Rerun recording (file and/or viewer), batched with send_columns.
 
     A fleet's robots each write theirs under ``prefix`` (``robots/<id>/``) with one recording id;
-    the one given ``fleet_layout`` (``(prefix, dof, joint names)`` per robot) sends the tabbed layout.
+    the one given ``fleet_layout`` (``(prefix, dof, joint names, predictor names)`` per robot) sends the
+    tabbed layout.
     """
     import uuid
 
@@ -218,7 +219,7 @@ def record(result: RunResult, sc: Scenario, *, save=None, viewer=None, recording
     if not prefix:
         telemetry.send_blueprint(rec, plant.dof, names, joint_names=joint_names)
     elif fleet_layout is not None:
-        telemetry.send_fleet_blueprint(rec, fleet_layout, names)
+        telemetry.send_fleet_blueprint(rec, fleet_layout)
     telemetry.log_run(rec, ts, names, cloud.predictor.name, poses=poses, ee_desired=ee, joint_names=joint_names,
                       prefix=prefix)
     telemetry.close_recording(rec)

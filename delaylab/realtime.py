@@ -231,6 +231,11 @@ def scenario_robot_shape(sc) -> tuple[int, list[str]]:
     return plant.dof, plant.joint_names
 
 
+def predictor_names(sc) -> list[str]:
+    """The in-loop predictor's name, then the shadows'."""
+    return [sc.predictor.name] + [s.name for s in sc.shadows]
+
+
 def member_folder(out: Path, sc, member) -> Path:
     """Where a robot's files go: the run folder itself, or ``<out>/<robot id>`` when the scenario has a fleet."""
     return out / member.robot.id if sc.fleet else out
@@ -349,8 +354,8 @@ class Member:
                 self._alive_changed.wait(min(left, 0.1))
         return True
 
-    def subscribe_stamped(self, key: str, inbox, tag=None) -> None:
-        self.proc.subscribe_stamped(key, inbox, tag)
+    def subscribe_stamped(self, key: str, inbox) -> None:
+        self.proc.subscribe_stamped(key, inbox)
 
     def epochs(self, inbox) -> list[float]:
         """The epochs in the robot's announcements received so far; anything else on the key is a counted drop."""
@@ -526,12 +531,12 @@ class Process:
         save = self.out / f"{self.stem}.rrd" if self.multi else self.member.out / f"{self.member.stem}.rrd"
         self.rec = telemetry.open_recording("delaylab", self.run_id, save=save, viewer=self.args.viewer)
         if blueprint:
-            names = [self.sc.predictor.name] + [s.name for s in self.sc.shadows]
             if self.sc.fleet:
-                telemetry.send_fleet_blueprint(self.rec, [(m.prefix, m.dof, m.joint_names) for m in self.members],
-                                               names)
+                telemetry.send_fleet_blueprint(self.rec, [(m.prefix, m.dof, m.joint_names, predictor_names(m.sc))
+                                                          for m in self.members])
             else:
-                telemetry.send_blueprint(self.rec, self.member.dof, names, joint_names=self.member.joint_names)
+                telemetry.send_blueprint(self.rec, self.member.dof, predictor_names(self.member.sc),
+                                         joint_names=self.member.joint_names)
 
     def live_logger(self, predictor_names: Sequence[str] = (), in_loop: str | None = None,
                     flush_interval: float = 0.2, member: Member | None = None, blueprint: bool = False):
@@ -541,14 +546,11 @@ class Process:
         self._loggers.append(logger)
         return logger
 
-    def subscribe_stamped(self, key: str, inbox, tag=None) -> None:
-        """Put ``(time.time() at arrival, payload)`` (and ``tag``, if given) in the inbox, stamped on zenoh's thread."""
+    def subscribe_stamped(self, key: str, inbox) -> None:
+        """Put ``(time.time() at arrival, payload)`` in the inbox, stamped on zenoh's thread."""
         now = time.time
         put = inbox.put
-        if tag is None:
-            self.link.subscribe(key, lambda payload: put((now(), payload)))
-        else:
-            self.link.subscribe(key, lambda payload: put((now(), payload, tag)))
+        self.link.subscribe(key, lambda payload: put((now(), payload)))
 
 
 def setup_logging(quiet: bool) -> None:
@@ -936,7 +938,8 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
             for name in names:
                 if not stop.is_set():
                     children[name] = start(name)
-        deadline = time.monotonic() + 2 * rt.startup_timeout_s + sc.duration_s + 10.0
+        longest = max(m.duration_s for m in scenario_mod.fleet_members(sc))
+        deadline = time.monotonic() + 2 * rt.startup_timeout_s + longest + 10.0
         while (failure is None and not stop.is_set() and all(n in children for n in names)
                and any(children[r].poll() is None for r in robots)):
             if time.monotonic() > deadline:
@@ -978,7 +981,7 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
         log.error("%s", exc)
         return EXIT_FAILED, None
     if recording:
-        merge_recordings(out)
+        merge_recordings(out, [r.id for r in sc.fleet])
     code = EXIT_OK if metrics["verdict"] == "ok" and not metrics["partial"] else EXIT_FAILED
     return code, metrics
 
@@ -1012,11 +1015,12 @@ def collect_run(sc, out: Path, *, partial: bool = False, extra: dict | None = No
     return metrics
 
 
-def merge_recordings(out: Path) -> Path | None:
-    """DIR/recording.rrd from every process's .rrd, a fleet's robots' folders included (warn and go on if the rerun binary cannot merge)."""
+def merge_recordings(out: Path, robot_ids: Sequence[str] = ()) -> Path | None:
+    """DIR/recording.rrd from every process's .rrd, the fleet's robots' folders included (warn and go on if the rerun binary cannot merge)."""
     from delaylab import telemetry
 
-    parts = sorted(p for p in (*out.glob("*.rrd"), *out.glob("*/*.rrd")) if p.name != "recording.rrd")
+    found = [*out.glob("*.rrd"), *(p for rid in robot_ids for p in (out / rid).glob("*.rrd"))]
+    parts = sorted(p for p in found if p.name != "recording.rrd")
     if not parts:
         return None
     try:
@@ -1087,8 +1091,10 @@ def tool_main(argv: list[str] | None = None) -> int:
     k.add_argument("--out", required=True)
     args = p.parse_args(argv)
     if args.command == "clear":
+        # A fleet's robot folders are the subfolders holding a robot's status: never another run's results.
         out = Path(args.out)
-        clear_outputs(out, [d.name for d in out.iterdir() if d.is_dir()] if out.is_dir() else [])
+        robots = [d.name for d in out.iterdir() if d.is_dir() and (d / "robot.json").exists()] if out.is_dir() else []
+        clear_outputs(out, robots)
         return EXIT_OK
     setup_logging(args.quiet)
     try:
@@ -1102,7 +1108,7 @@ def tool_main(argv: list[str] | None = None) -> int:
     except RuntimeError as exc:
         print(f"delaylab: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    merge_recordings(out)
+    merge_recordings(out, [r.id for r in sc.fleet])
     if not args.quiet:
         from delaylab import fleet
         from delaylab.cli import summary

@@ -221,9 +221,9 @@ class FleetRobot(_Strict):
     def _own_fields_only(cls, v):
         for path in v:
             root = path.split(".")[0]
-            if root in FLEET_SHARED or path in FLEET_SHARED or path == "robot.id":
+            if root in FLEET_SHARED or path in FLEET_SHARED or path in ("robot.id", "seed"):
                 raise ValueError(f"{path!r} cannot differ between robots: the fleet shares "
-                                 f"{', '.join(FLEET_SHARED)} (and the id is the entry's `id`)")
+                                 f"{', '.join(FLEET_SHARED)} (the id and seed are the entry's `id` and `seed`)")
         return v
 
 
@@ -356,7 +356,8 @@ def fleet_members(sc: Scenario) -> list[Scenario]:
     """The scenario of each robot: this one with the entry's id, seed and ``set`` applied, and no fleet.
 
     A scenario without a fleet is its own only member.  Errors name the entry:
-    ``fleet.2.set.network.measurement.delay.high: ...``.
+    ``fleet.2.set: network.measurement.delay.uniform.high: ...``.  Two entries may share a seed
+    (the same delays for both: a paired comparison).
     """
     if not sc.fleet:
         return [sc]
@@ -372,9 +373,17 @@ def fleet_members(sc: Scenario) -> list[Scenario]:
             except ScenarioError as exc:
                 raise ScenarioError(f"fleet.{index}.set: {str(exc).removeprefix('--set ')}") from None
         try:
-            members.append(Scenario.model_validate(data, context={"source_dir": sc.source_dir}))
+            member = Scenario.model_validate(data, context={"source_dir": sc.source_dir})
         except ValidationError as err:
             raise ScenarioError(_format_error(err).replace("\n  ", f"\n  fleet.{index}.set: ")) from None
+        # A `set` that replaces a whole section (robot: {...}, cloud: {...}) must still leave these alone.
+        changed = [name for name, mine, fleets in (
+            ("robot.id", member.robot.id, entry.id), ("cloud.rate_hz", member.cloud.rate_hz, sc.cloud.rate_hz),
+            ("realtime", member.realtime, sc.realtime), ("name", member.name, sc.name)) if mine != fleets]
+        if changed:
+            raise ScenarioError(f"fleet.{index}.set: changes {', '.join(changed)}, which the fleet shares "
+                                "(set the fields inside a section, e.g. robot.q0, not the whole section)")
+        members.append(member)
     return members
 
 

@@ -132,7 +132,7 @@ class ShimmedRobot:
 
     def finish(self) -> None:
         stats = {name: ch.stats() for name, ch in zip(CHANNELS, self.channels)}
-        self.member.status.update(completed=self.finished, channels=stats)
+        self.member.status.update(completed=self.finished and self.started, channels=stats)
         self.member.log.info("shim done: %s", stats)
 
 
@@ -218,13 +218,18 @@ def deliver(proc: Process, robots: list[ShimmedRobot], sched: Scheduler, books: 
     proc.status["io_fifo_priority"] = 0 if refused else rt.io_priority
     publish, add, cond, clock = proc.link.publish, books.add, sched.cond, time.time
     next_epoch_check = clock() + EPOCH_CHECK_S
+    epoch_given_up = time.monotonic() + rt.startup_timeout_s  # for a fleet's robots that never announce one
     while not proc.stop.is_set():
         wall = clock()
         for r in robots:
-            if not r.started:
+            if not r.started and not r.finished:
                 epochs = r.member.epochs(r.epochs)
                 if epochs:
                     r.start(epochs[0])
+                elif time.monotonic() > epoch_given_up:
+                    r.member.log.error("no epoch from robot %s within %.0f s", r.member.id, rt.startup_timeout_s)
+                    r.member.status["error"] = "no epoch"
+                    r.finished = True
             elif not r.finished and wall - r.member.epoch_unix_s > r.end:
                 r.finished = True
         if all(r.finished for r in robots):

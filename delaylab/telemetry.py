@@ -420,13 +420,11 @@ def build_blueprint(
     )
 
 
-def build_fleet_blueprint(
-    robots: Sequence[tuple[str, int, Sequence[str] | None]], predictor_names: Sequence[str]
-) -> rrb.Blueprint:
-    """One tab per robot, ``(prefix, n_joints, joint_names)`` each, laid out as :func:`build_blueprint`."""
+def build_fleet_blueprint(robots: Sequence[tuple[str, int, Sequence[str] | None, Sequence[str]]]) -> rrb.Blueprint:
+    """One tab per robot, ``(prefix, n_joints, joint_names, predictor_names)`` each, laid out as :func:`build_blueprint`."""
     import rerun.blueprint as rrb
 
-    tabs = [_robot_layout(n, predictor_names, names, prefix) for prefix, n, names in robots]
+    tabs = [_robot_layout(n, predictors, names, prefix) for prefix, n, names, predictors in robots]
     return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline=TIMELINE), collapse_panels=False)
 
 
@@ -443,13 +441,11 @@ def send_blueprint(
 
 
 def send_fleet_blueprint(
-    rec: rr.RecordingStream | None,
-    robots: Sequence[tuple[str, int, Sequence[str] | None]],
-    predictor_names: Sequence[str],
+    rec: rr.RecordingStream | None, robots: Sequence[tuple[str, int, Sequence[str] | None, Sequence[str]]]
 ) -> None:
     """The layout of a fleet's recording: :func:`build_fleet_blueprint`."""
     if rec is not None:
-        rec.send_blueprint(build_fleet_blueprint(robots, predictor_names))
+        rec.send_blueprint(build_fleet_blueprint(robots))
 
 
 class NullLogger:

@@ -37,7 +37,8 @@ def test_members_take_id_seed_and_their_own_changes():
     base = sc.model_dump(exclude={"fleet", "seed", "robot", "network"})
     assert members[0].model_dump(exclude={"fleet", "seed", "robot", "network"}) == base
     assert members[0].network.command == sc.network.command
-    assert sc.resolve(members[0].physics.model) == sc.resolve(sc.physics.model)
+    assert members[0].resolve(members[0].physics.model) == sc.resolve(sc.physics.model)
+    assert members[0].resolve(members[0].physics.model).is_file()
 
 
 def test_without_a_fleet_the_scenario_is_its_only_member():
@@ -56,6 +57,9 @@ def test_without_a_fleet_the_scenario_is_its_only_member():
         ("[{id: a, seed: -1}]", "fleet.0.seed: Input should be greater than or equal to 0"),
         ("[{id: a}, {id: b, set: {predictor.Kb: 0}}]", "fleet.1.set: predictor.pid.Kb"),
         ("[{id: a, set: {shadows.3.K_prime: 1}}]", "fleet.0.set: shadows.3.K_prime: shadows.3 is not an index of a list of 1"),
+        ("[{id: a, set: {robot: {q0: [0.1, 0.1]}}}]", "fleet.0.set: changes robot.id, which the fleet shares"),
+        ("[{id: a, set: {cloud: {rate_hz: 500}}}]", "fleet.0.set: changes cloud.rate_hz, which the fleet shares"),
+        ("[{id: a, set: {seed: 9}}]", "'seed' cannot differ between robots"),
     ],
 )
 def test_bad_fleets_name_the_entry(tmp_path, fleet_yaml, needle):
