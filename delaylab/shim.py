@@ -201,7 +201,7 @@ def run(proc: Process) -> int:
     with sched.cond:
         for r in robots:
             r.finish()
-    return EXIT_OK
+    return EXIT_OK if all(r.started for r in robots) or proc.stop.is_set() else EXIT_FAILED
 
 
 def deliver(proc: Process, robots: list[ShimmedRobot], sched: Scheduler, books: Books) -> None:

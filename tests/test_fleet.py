@@ -182,6 +182,18 @@ def test_up_serves_four_robots_from_one_cloud(tmp_path):
         assert {f"/robots/{rid}/joint/joint1/q", f"/robots/{rid}/joint/joint1/q_hat/pid",
                 f"/robots/{rid}/shim/measurement/delay"} <= merged
     assert processes_mentioning(str(out)) == []
+    # The by-hand tools on the fleet's folder: collect merges it again; clear removes only a run's files.
+    again = subprocess.run([sys.executable, "-m", "delaylab.realtime", "collect", str(FLEET4), "--out", str(out),
+                            "--quiet", *(f"--set={s}" for s in sets)], capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr[-2000:]
+    m2 = json.loads((out / "metrics.json").read_text())
+    assert {r: x["tracking_rms"] for r, x in m2["robots"].items()} == {r: x["tracking_rms"]
+                                                                      for r, x in m["robots"].items()}
+    (out / "notes").mkdir()
+    (out / "notes" / "metrics.json").write_text("{}")
+    subprocess.run([sys.executable, "-m", "delaylab.realtime", "clear", "--out", str(out)], check=True, timeout=60)
+    assert not list(out.glob("*.json")) and not list(out.glob("arm*/*.npz")) and not list(out.glob("arm*/*.json"))
+    assert (out / "notes" / "metrics.json").exists()
 
 
 def test_fleet_processes_refuse_unknown_robots(tmp_path):
@@ -193,3 +205,33 @@ def test_fleet_processes_refuse_unknown_robots(tmp_path):
         res = subprocess.run([sys.executable, "-m", module, str(FLEET4), "--out", str(tmp_path), *extra],
                              capture_output=True, text=True, timeout=60)
         assert res.returncode == 2 and needle in res.stderr, res.stderr
+
+
+def test_shim_and_cloud_give_up_on_a_robot_that_never_starts(tmp_path):
+    """Two robots in the fleet, one started: the shim and the cloud serve it, give up on the other, exit 1."""
+    import subprocess
+    import sys
+
+    from delaylab.realtime import endpoints, free_port
+    from delaylab.realtime_schema import RealtimeSpec
+
+    sets = ["duration_s=2", "metrics.transient_s=1", "realtime.startup_timeout_s=3",
+            "fleet=[{id: arm0}, {id: ghost}]"]
+    names = ["robot", "shim", "cloud"]
+    flags = endpoints(RealtimeSpec(), {n: free_port() for n in names}, names)
+    common = [str(FLEET4), "--out", str(tmp_path), "--quiet", "--no-recording", *(f"--set={s}" for s in sets)]
+    modules = {"robot": ["robot_node", "--robot", "arm0"], "shim": ["delaylab.shim"], "cloud": ["cloud_node"]}
+    procs = {n: subprocess.Popen([sys.executable, "-m", modules[n][0], *common, *flags[n], *modules[n][1:]],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for n in names}
+    try:
+        codes = {n: p.wait(timeout=60) for n, p in procs.items()}
+    finally:
+        for p in procs.values():
+            p.kill()
+    assert codes == {"robot": 0, "shim": 1, "cloud": 1}, {n: p.stderr.read()[-500:] for n, p in procs.items()}
+    for role in ("shim", "cloud"):
+        ghost = json.loads((tmp_path / "ghost" / f"{role}.json").read_text())
+        served = json.loads((tmp_path / "arm0" / f"{role}.json").read_text())
+        assert ghost["error"] == "no epoch" and ghost["completed"] is False, role
+        assert served.get("error") is None and served["completed"] is True, role
+    assert "no epoch from robot ghost" in procs["cloud"].stderr.read() + procs["shim"].stderr.read()
