@@ -231,6 +231,13 @@ def scenario_robot_shape(sc) -> tuple[int, list[str]]:
     return plant.dof, plant.joint_names
 
 
+def write_status_file(path: Path, status: dict) -> None:
+    """A status JSON, replaced atomically: a reader never sees half a file."""
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(status, indent=2, default=float) + "\n")
+    tmp.replace(path)
+
+
 def predictor_names(sc) -> list[str]:
     """The in-loop predictor's name, then the shadows'."""
     return [sc.predictor.name] + [s.name for s in sc.shadows]
@@ -285,12 +292,8 @@ class Member:
         self.write_status()
 
     def write_status(self) -> None:
-        if self.stem is None:
-            return
-        path = self.out / f"{self.stem}.json"
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(self.status, indent=2, default=float) + "\n")
-        tmp.replace(path)
+        if self.stem is not None:
+            write_status_file(self.out / f"{self.stem}.json", self.status)
 
     def rows(self, name: str, columns: Sequence[tuple[str, int]]) -> RowLog:
         """A crash-safe row log, saved into this member's npz at exit (``name`` prefixes its keys, '' for none)."""
@@ -510,12 +513,8 @@ class Process:
             telemetry.close_recording(self.rec, timeout=3.0)
 
     def write_status(self) -> None:
-        if self.stem is None:
-            return
-        path = self.out / f"{self.stem}.json"
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(self.status, indent=2, default=float) + "\n")
-        tmp.replace(path)
+        if self.stem is not None:
+            write_status_file(self.out / f"{self.stem}.json", self.status)
 
     # -- recording
 

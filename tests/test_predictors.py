@@ -171,21 +171,27 @@ def oracle_pid(delay_steps, steps, dt, y_of_t, K, K0, alpha, beta):
     return out
 
 
-@pytest.mark.parametrize("delay_steps", [0, 7, 40])
-def test_pid_matches_time_domain_reference(delay_steps):
-    dt, steps = 1e-3, 3000
-    y = lambda t: true_motion(t, 2)[0]  # noqa: E731
-    ref = oracle_pid(delay_steps, steps, dt, y, 25.0, 0.1, 5.0, 10.0)
-    pred = PidPredictor("pid", 2, K=25.0, K0=0.1, alpha=5.0, beta=10.0)
+def drive_with_delayed_samples(pred, steps, dt, y, delay_steps, read):
+    """Advance ``pred`` one step at a time from rest, correcting with y(s) delay_steps late; ``read(pred)`` per step."""
     pred.reset(0.0, np.zeros(2), np.zeros(2))
-    got = np.zeros((steps, 2))
+    rows = []
     for k in range(steps):
         t = k * dt
         pred.advance_to(t, np.zeros(2))
         if k >= delay_steps:
             s = (k - delay_steps) * dt
             pred.correct(t, s, y(s))
-        got[k] = pred.q_hat
+        rows.append(np.array(read(pred), dtype=float))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("delay_steps", [0, 7, 40])
+def test_pid_matches_time_domain_reference(delay_steps):
+    dt, steps = 1e-3, 3000
+    y = lambda t: true_motion(t, 2)[0]  # noqa: E731
+    ref = oracle_pid(delay_steps, steps, dt, y, 25.0, 0.1, 5.0, 10.0)
+    pred = PidPredictor("pid", 2, K=25.0, K0=0.1, alpha=5.0, beta=10.0)
+    got = drive_with_delayed_samples(pred, steps, dt, y, delay_steps, lambda p: p.q_hat)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
 
 
@@ -256,15 +262,7 @@ def test_high_gain_matches_time_domain_reference(injection, delay_steps):
     y = lambda t: true_motion(t, 2)[0]  # noqa: E731
     ref = high_gain_reference(3.0, injection, delay_steps, steps, dt, y)
     pred = HighGainPredictor("hg", 2, 3.0, injection=injection)
-    pred.reset(0.0, np.zeros(2), np.zeros(2))
-    got = np.zeros((steps, 4))
-    for k in range(steps):
-        t = k * dt
-        pred.advance_to(t, np.zeros(2))
-        if k >= delay_steps:
-            s = (k - delay_steps) * dt
-            pred.correct(t, s, y(s))
-        got[k] = pred.x
+    got = drive_with_delayed_samples(pred, steps, dt, y, delay_steps, lambda p: p.x)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
 
 
