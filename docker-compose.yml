@@ -32,7 +32,7 @@ services:
 
   router:
     <<: *image
-    command: ["python", "-m", "delaylab.transport", "router", "--listen", "tcp/0.0.0.0:7447"]
+    command: ["python", "-m", "delaylab.transport", "router", "--listen", "tcp/0.0.0.0:7447", "--low-latency"]
 
   viewer:
     <<: *image

@@ -4,7 +4,9 @@ One `delaylab up` run of scenarios/paper.yaml with a constant measurement delay,
 scheduled for every joint state is known exactly.  Prints, per joint state seen by the cloud:
 
 * one-way transport overhead = (arrival time at the cloud - sample time) - scheduled delay, split into
-  robot -> shim, the shim's own lateness, and shim -> cloud;
+  the shim's own lateness (delivered - (t_send + delay)) and shim -> cloud; the robot -> shim leg is
+  printed too: with realtime.shim_delay_from=send (the default) the delay counts from the robot's
+  t_send, so that leg is inside the delay unless it is longer (``--delay 0`` shows it whole);
 * two floors for it: half the round trip of a plain Python UDP ping-pong between two processes
   (benchmarks/transport_latency.py; both sides stay hot), and the one-way time of UDP datagrams sent at
   the robot's 1 kHz to a blocking receiver, which pays the wake-up of a parked thread as the real
@@ -116,26 +118,29 @@ def main() -> int:
     seq, t_arrival, t_sample = cloud["arrival_seq"], cloud["arrival_t"], cloud["arrival_t_sample"]
     overhead = t_arrival - t_sample - args.delay
     meas = shim["channel"] == 0
-    by_seq = {int(s): (t_in, t_out) for s, t_in, t_out in zip(shim["seq"][meas], shim["t_in"][meas], shim["t_out"][meas])}
-    legs = np.array([(by_seq[int(s)][0] - ts, by_seq[int(s)][1] - by_seq[int(s)][0] - args.delay,
-                      ta - by_seq[int(s)][1]) for s, ta, ts in zip(seq, t_arrival, t_sample) if int(s) in by_seq])
+    by_seq = {int(s): row for s, *row in zip(shim["seq"][meas], shim["t_in"][meas], shim["t_from"][meas],
+                                             shim["t_out"][meas])}
+    legs = np.array([(t_in - ts, t_out - t_from - args.delay, ta - t_out)
+                     for s, ta, ts in zip(seq, t_arrival, t_sample) if int(s) in by_seq
+                     for t_in, t_from, t_out in [by_seq[int(s)]]])
     dt = sc.physics.dt
     lateness = robot["lateness"]
     jitter = np.abs(np.diff(robot["t_wake"]) - dt)
     udp = bench_udp(args.udp_count, 100, 200) * 1e-6
     udp_1k = udp_periodic(args.udp_count, dt)
 
-    print(f"real-time run: {args.duration:g} s of {PAPER.name}, measurement delay constant {1e3 * args.delay:g} ms, "
-          f"recording {'off' if args.no_recording else 'on'}, {os.cpu_count()} cores, load average "
-          f"{os.getloadavg()[0]:.2f}; verdict {m['verdict']}, exit {code}")
     rt = sc.realtime
+    print(f"real-time run: {args.duration:g} s of {PAPER.name}, measurement delay constant {1e3 * args.delay:g} ms, "
+          f"recording {'off' if args.no_recording else 'on'}, delay counted from {rt.shim_delay_from}, {os.cpu_count()} cores, load average "
+          f"{os.getloadavg()[0]:.2f}; verdict {m['verdict']}, exit {code}")
     print(f"SCHED_FIFO priorities asked for: robot {rt.robot_priority}, shim loop {rt.shim_priority}, "
           f"zenoh I/O threads {rt.io_priority} (0 = normal scheduling)")
     print(f"joint states seen by the cloud: {len(overhead)}")
     print(f"one-way overhead (age at cloud - scheduled)  {pct(overhead)}")
-    print(f"  robot -> shim                              {pct(legs[:, 0])}")
     print(f"  shim lateness (delivered - scheduled)      {pct(legs[:, 1])}")
     print(f"  shim -> cloud                              {pct(legs[:, 2])}")
+    print(f"robot -> shim ({'inside the delay unless longer' if rt.shim_delay_from == 'send' else 'added to the delay'})"
+          f"{' ' * (14 if rt.shim_delay_from == 'send' else 23)}{pct(legs[:, 0])}")
     print(f"UDP ping-pong half-RTT (two processes)       {pct(udp)}")
     print(f"UDP one-way at {1 / dt:g} Hz to a blocking receiver   {pct(udp_1k)}")
     for q in (50, 99):

@@ -51,9 +51,9 @@ def serve_udp(port: int) -> None:
         sock.sendto(data, addr)
 
 
-def serve_zenoh(port: int, busy: bool, switch_interval: float | None) -> None:
+def serve_zenoh(port: int, busy: bool, switch_interval: float | None, low_latency: bool) -> None:
     stop = threading.Event()
-    with Link(make_config(listen=[f"tcp/127.0.0.1:{port}"])) as link:
+    with Link(make_config(listen=[f"tcp/127.0.0.1:{port}"], low_latency=low_latency)) as link:
         if switch_interval is not None:
             sys.setswitchinterval(switch_interval)
 
@@ -105,9 +105,9 @@ def bench_udp(count: int, size: int, warmup: int) -> np.ndarray:
     return np.array(rtt) / 2e3
 
 
-def bench_zenoh(count: int, size: int, warmup: int, extra: list[str]) -> tuple[np.ndarray, np.ndarray]:
+def bench_zenoh(count: int, size: int, warmup: int, extra: list[str], low_latency: bool) -> tuple[np.ndarray, np.ndarray]:
     port = free_port()
-    proc = spawn("zenoh", port, *extra)
+    proc = spawn("zenoh", port, *extra, *["--low-latency"] * low_latency)
     arrivals: list[tuple[int, bytes]] = []
     got = threading.Event()
 
@@ -117,7 +117,7 @@ def bench_zenoh(count: int, size: int, warmup: int, extra: list[str]) -> tuple[n
 
     one_way, rtt = [], []
     pad = bytes(size - STAMPS.size)
-    with Link(make_config(connect=[f"tcp/127.0.0.1:{port}"])) as link:
+    with Link(make_config(connect=[f"tcp/127.0.0.1:{port}"], low_latency=low_latency)) as link:
         link.subscribe(PONG, on_pong)
         deadline = time.monotonic() + 10
         while not got.is_set():
@@ -156,27 +156,30 @@ def main() -> None:
     parser.add_argument("--port", type=int)
     parser.add_argument("--busy", action="store_true", help="echo's main thread spins in Python")
     parser.add_argument("--switch-interval", type=float, default=None, help="echo's GIL switch interval [s]")
+    parser.add_argument("--low-latency", action="store_true", help=argparse.SUPPRESS)  # for the echo process
     args = parser.parse_args()
     if args.serve == "udp":
         return serve_udp(args.port)
     if args.serve == "zenoh":
-        return serve_zenoh(args.port, args.busy, args.switch_interval)
+        return serve_zenoh(args.port, args.busy, args.switch_interval, args.low_latency)
     extra = ["--busy"] * args.busy
     if args.switch_interval is not None:
         extra += ["--switch-interval", str(args.switch_interval)]
     udp = bench_udp(args.count, args.size, args.warmup)
-    z_one, z_half = bench_zenoh(args.count, args.size, args.warmup, extra)
+    # Zenoh's default unicast transport and its low-latency one (realtime.zenoh_low_latency), side by side.
+    runs = {"default": bench_zenoh(args.count, args.size, args.warmup, extra, False),
+            "low-latency": bench_zenoh(args.count, args.size, args.warmup, extra, True)}
     echo = f"echo busy, switch interval {args.switch_interval or 0.0005} s" if args.busy else "echo idle"
     print(f"{args.count} x {args.size}-byte messages, loopback, two processes, {echo}")
-    print(f"UDP ping-pong half-RTT  {pct(udp)}")
-    print(f"zenoh one-way           {pct(z_one)}")
-    print(f"zenoh half-RTT          {pct(z_half)}")
+    print(f"UDP ping-pong half-RTT               {pct(udp)}")
+    for name, (z_one, z_half) in runs.items():
+        print(f"zenoh {name:11s} one-way          {pct(z_one)}")
+        print(f"zenoh {name:11s} half-RTT         {pct(z_half)}")
     for q in (50, 99):
         u = np.percentile(udp, q)
-        print(
-            f"ratio p{q}: zenoh one-way / UDP half-RTT = {np.percentile(z_one, q) / u:.1f}x, "
-            f"zenoh half-RTT / UDP half-RTT = {np.percentile(z_half, q) / u:.1f}x"
-        )
+        print(f"ratio p{q} over UDP half-RTT: " + ", ".join(
+            f"{name} one-way {np.percentile(z_one, q) / u:.1f}x, half-RTT {np.percentile(z_half, q) / u:.1f}x"
+            for name, (z_one, z_half) in runs.items()))
 
 
 if __name__ == "__main__":

@@ -454,7 +454,7 @@ class Process:
             config_file = self.sc.resolve(self.rt.zenoh_config)
         keep = None if config_file is not None else []  # endpoints not given: the file's, else none
         config = make_config(mode=self.args.mode, listen=self.args.listen or keep, connect=self.args.connect or keep,
-                             config_file=config_file)
+                             config_file=config_file, low_latency=self.rt.zenoh_low_latency)
         transport = dict(mode=self.args.mode, listen=self.args.listen, connect=self.args.connect,
                          zenoh_config=None if config_file is None else str(config_file))
         self.status.update(transport)
@@ -707,11 +707,12 @@ def collect(sc, out: Path, *, partial: bool = False, extra: dict | None = None) 
     shims = _segments(out, "shim")
     for channel_index, channel in enumerate(("measurement", "command")):
         parts = [s["data"] for s in shims if len(s["data"].get("channel", ())) > 0]
-        sel = [(d["t_out"][d["channel"] == channel_index], d["t_in"][d["channel"] == channel_index]) for d in parts]
+        # The delay as emulated: delivery minus the time it counted from (realtime.shim_delay_from).
+        sel = [(d["t_out"][d["channel"] == channel_index], d["t_from"][d["channel"] == channel_index]) for d in parts]
         t_out = np.concatenate([a for a, _ in sel]) if sel else np.zeros(0)
-        t_in = np.concatenate([b for _, b in sel]) if sel else np.zeros(0)
+        t_from = np.concatenate([b for _, b in sel]) if sel else np.zeros(0)
         ts[f"shim_t_{channel}"] = t_out
-        ts[f"shim_delay_{channel}"] = t_out - t_in
+        ts[f"shim_delay_{channel}"] = t_out - t_from
 
     limit = sc.metrics.divergence_limit
     diverged = [robot["status"].get("diverged_at"),
@@ -926,7 +927,8 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
     try:
         if rt.transport == "router":
             router_cmd = [sys.executable, "-m", "delaylab.transport", "router", "--listen",
-                          f"{rt.protocol}/127.0.0.1:{ports['router']}"] + (["--config", config] if config else [])
+                          f"{rt.protocol}/127.0.0.1:{ports['router']}"] + (["--config", config] if config else []) \
+                + ["--low-latency"] * rt.zenoh_low_latency
             children["router"] = Child("router", router_cmd, out / "router.log", quiet, ready="ready")
             ready_by = time.monotonic() + 15.0
             while not (children["router"].ready.wait(0.05) or stop.is_set()):

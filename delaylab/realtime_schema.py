@@ -24,6 +24,10 @@ class RealtimeSpec(_Strict):
     transport: Literal["peer", "router"] = "peer"
     protocol: Literal["tcp", "tls"] = "tcp"  # endpoint scheme `up` gives the processes (tls needs zenoh_config)
     zenoh_config: str | None = None  # zenoh JSON5 file (TLS, auth, ACL), relative to the scenario's folder
+    # zenoh's low-latency unicast transport (each message written straight to the link, QoS priorities off): on
+    # loopback it cuts a hop's p50 from ~150 to ~110-140 us; false leaves zenoh's default (or the zenoh_config
+    # file's).  Every session of a run must agree: a mixed pair connects, but drops most of a flood.
+    zenoh_low_latency: bool = True
     start_lead_s: PosFloat = 0.5  # the robot announces its epoch this long before its t = 0 [s]
     epoch_period_s: PosFloat = 0.2  # the robot re-announces the epoch this often, for late joiners [s]
     startup_timeout_s: PosFloat = 30.0  # how long the robot waits for its peers, and they for the epoch [s]
@@ -35,6 +39,11 @@ class RealtimeSpec(_Strict):
     # SCHED_FIFO priority of every process's zenoh I/O threads, best effort; 0 = never ask.  Each hop wakes a tx
     # thread in the sender and an rx thread in the receiver: at 45 they no longer queue behind the cloud's tick.
     io_priority: Annotated[int, Field(ge=0, le=99)] = 45
+    # What the shim counts a message's delay from: "send", the sender's stamp t_send on the shared time base, so
+    # the real link's latency is inside the emulated delay (delivery at t_send + delay, as in lockstep) whenever
+    # it is shorter; "arrival", the instant it reached the shim, so the link's latency adds to the delay (for
+    # peers whose clocks are not synchronised, where t_send is off by their skew).
+    shim_delay_from: Literal["send", "arrival"] = "send"
     future_tolerance_s: NonNegFloat = 0.05  # a message stamped further ahead than this is dropped (clock skew) [s]
     log_rate_hz: PosFloat = 50.0  # live recording rate of each quantity [Hz]
     stop_grace_s: PosFloat = 5.0  # `up`: SIGTERM, then SIGKILL after this long [s]

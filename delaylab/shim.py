@@ -5,9 +5,11 @@
 
 The channels are the lockstep's (``make_channels(sc.network, sc.seed)``), a pair
 per robot served (a fleet's robots each have their own delay processes and
-epoch; times are each robot's own); a message enters its channel at the instant
-it reached the shim, on the robot's time base, and leaves when the channel
-delivers it.  Each buffer is decoded only to validate it (drops are counted by
+epoch; times are each robot's own).  A message enters its channel at its
+sender's stamp t_send (``realtime.shim_delay_from: send``, the default), so it
+leaves at t_send + delay as in lockstep and the link into the shim costs
+nothing unless it takes longer than the delay; or at the instant it reached the
+shim (``arrival``), for peers without a shared clock.  Each buffer is decoded only to validate it (drops are counted by
 reason); the original bytes are forwarded.
 
 Arrivals go into their channel on zenoh's callback thread, so the loop never
@@ -73,7 +75,8 @@ class Lane:
         self.delay_key = DELAY_KEYS[c]
         self.live = False
         self._backlog: list[tuple[float, bytes]] = []
-        self._last_in = -math.inf
+        self._from_send = robot.member.proc.rt.shim_delay_from == "send"
+        self._last_from = -math.inf
 
     def start(self) -> None:
         with self.sched.cond:
@@ -93,10 +96,11 @@ class Lane:
         if not items:
             return
         member, channel = self.member, self.channel
+        from_send = self._from_send
         for t_in, msg, payload in member.accept(items, self.kind, member.run_time()):
             # Channels need nondecreasing send times; zenoh may run callbacks on several threads.
-            t_in = self._last_in = max(t_in, self._last_in)
-            channel.send((msg.seq, msg.t_sample, t_in, payload), t_in)
+            t_from = self._last_from = max(msg.t_send if from_send else t_in, self._last_from)
+            channel.send((msg.seq, msg.t_sample, t_in, t_from, payload), t_from)
         arrival = channel.next_arrival()
         sched = self.sched
         if arrival is not None and arrival + member.epoch_unix_s < sched.wake_at:
@@ -119,7 +123,7 @@ class ShimmedRobot:
         member.subscribe_stamped(keys.epoch, self.epochs)
         member.go_live()
         self.logger = proc.live_logger(member=member)
-        self.rows = member.rows("", [("channel", 0), ("seq", 0), ("t_sample", 0), ("t_in", 0), ("t_out", 0)])
+        self.rows = member.rows("", [("channel", 0), ("seq", 0), ("t_sample", 0), ("t_in", 0), ("t_from", 0), ("t_out", 0)])
         self.end = member.sc.duration_s + END_GRACE_S
         self.started = False
         self.finished = False
@@ -141,7 +145,8 @@ class Books:
 
     A Rerun flush takes milliseconds (and a row-file flush up to one): in the
     loop it would hold back every delivery due meanwhile.  The loop only
-    appends ``(lane, seq, t_sample, t_in, t_out)`` to a deque.
+    appends ``(lane, seq, t_sample, t_in, t_from, t_out)`` to a deque: t_in is when the message
+    reached the shim, t_from the time its delay counts from (t_send or t_in), t_out its delivery.
     """
 
     def __init__(self, period_s: float = BOOKS_PERIOD_S):
@@ -160,10 +165,10 @@ class Books:
     def _write(self) -> None:
         pop = self._queue.popleft
         while self._queue:
-            lane, seq, t_sample, t_in, t_out = pop()
+            lane, seq, t_sample, t_in, t_from, t_out = pop()
             robot = lane.robot
-            robot.rows.add(lane.c, seq, t_sample, t_in, t_out)
-            robot.logger.log_tick(t_out, **{lane.delay_key: t_out - t_in})
+            robot.rows.add(lane.c, seq, t_sample, t_in, t_from, t_out)
+            robot.logger.log_tick(t_out, **{lane.delay_key: t_out - t_from})
 
     def close(self) -> None:
         """Write what is queued and stop the thread."""
@@ -259,9 +264,9 @@ def deliver(proc: Process, robots: list[ShimmedRobot], sched: Scheduler, books: 
                 sched.wake_at = -math.inf
         for lane, now, batch in due:
             key = lane.key_out
-            for seq, t_sample, t_in, payload in batch:
+            for seq, t_sample, t_in, t_from, payload in batch:
                 publish(key, payload)
-                add((lane, seq, t_sample, t_in, now))
+                add((lane, seq, t_sample, t_in, t_from, now))
 
 
 def main(argv: list[str] | None = None) -> int:

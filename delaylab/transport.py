@@ -82,6 +82,7 @@ def make_config(
     connect: Iterable[str] | None = None,
     multicast_scouting: bool | None = None,
     config_file: str | Path | None = None,
+    low_latency: bool = False,
 ) -> zenoh.Config:
     """Build a session config with explicit endpoints.
 
@@ -91,9 +92,19 @@ def make_config(
     ``config_file`` (JSON5, e.g. holding ``transport.link.tls``), the file is
     the base and only the arguments actually given override it.  Bad files or
     endpoints raise ``ValueError`` so callers need not know zenoh's error type.
+
+    ``low_latency`` asks for zenoh's low-latency unicast transport, which
+    writes each message straight to the link instead of through the batching
+    pipeline and its tx thread; it needs QoS off, so priorities are ignored.
+    Every session of a run should agree: a mixed pair connects, but in the
+    fuzz test it lost most of a 5 k message/s flood that matched pairs carry.
     """
     try:
-        return _make_config(mode, listen, connect, multicast_scouting, config_file)
+        config = _make_config(mode, listen, connect, multicast_scouting, config_file)
+        if low_latency:
+            config.insert_json5("transport/unicast/lowlatency", "true")
+            config.insert_json5("transport/unicast/qos/enabled", "false")
+        return config
     except zenoh.ZError as exc:
         raise ValueError(f"invalid zenoh config: {exc}") from None
 
@@ -368,7 +379,7 @@ class Link:
         return handle
 
 
-def run_router(listen: list[str], connect: list[str], config_file: str | None) -> None:
+def run_router(listen: list[str], connect: list[str], config_file: str | None, low_latency: bool = False) -> None:
     """Serve as a zenoh router until SIGTERM or SIGINT, then close the session."""
     stop = threading.Event()
     for signum in (signal.SIGTERM, signal.SIGINT):
@@ -378,6 +389,7 @@ def run_router(listen: list[str], connect: list[str], config_file: str | None) -
         listen=listen if listen or config_file is None else None,
         connect=connect if connect or config_file is None else None,
         config_file=config_file,
+        low_latency=low_latency,
     )
     with Link(config) as link:
         print(f"delaylab router {link.zid} ready", flush=True)
@@ -396,12 +408,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="another router to join (repeatable)")
     router.add_argument("--config", default=None, metavar="FILE",
                         help="zenoh JSON5 config (e.g. with TLS); --listen/--connect override it")
+    router.add_argument("--low-latency", action="store_true",
+                        help="zenoh's low-latency unicast transport (QoS off), as realtime.zenoh_low_latency")
     args = parser.parse_args(argv)
     if not args.listen and args.config is None:
         parser.error("router needs --listen or --config")
     zenoh.init_log_from_env_or("error")
     try:
-        run_router(args.listen, args.connect, args.config)
+        run_router(args.listen, args.connect, args.config, args.low_latency)
     except (ValueError, ConnectionError) as exc:
         print(f"delaylab router: {exc}", file=sys.stderr)
         return 2

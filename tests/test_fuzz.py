@@ -27,6 +27,13 @@ KEYS = key_expressions("arm0")
 WIRE_REASONS = {"truncated", "trailing", "magic", "version", "kind", "robot_id", "dof", "non_finite"}
 
 
+def peer_config(connect: list[str]):
+    """A session that joins the processes as one of their own: with the scenario's zenoh transport."""
+    from delaylab import scenario
+
+    return make_config(connect=connect, low_latency=scenario.load(PAPER).realtime.zenoh_low_latency)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -101,7 +108,7 @@ def test_fuzzed_commands_never_reach_the_robots_motors(tmp_path):
     port = free_port()
     robot = spawn("robot_node", tmp_path, "--set=duration_s=4", "--listen", f"tcp/127.0.0.1:{port}")
     try:
-        with Link(make_config(connect=[f"tcp/127.0.0.1:{port}"])) as link:
+        with Link(peer_config([f"tcp/127.0.0.1:{port}"])) as link:
             epochs = Inbox()
             link.subscribe(KEYS.epoch, epochs.put)
             link.declare_liveliness(KEYS.alive("shim"))
@@ -136,8 +143,8 @@ def test_fuzzed_measurements_never_reach_the_cloud_predictors(tmp_path):
     cloud = spawn("cloud_node", tmp_path, "--set=duration_s=3", "--set=cloud.initialise=first_measurement",
                   "--listen", f"tcp/127.0.0.1:{cloud_port}", "--connect", f"tcp/127.0.0.1:{shim_port}")
     try:
-        both = make_config(connect=[f"tcp/127.0.0.1:{shim_port}", f"tcp/127.0.0.1:{cloud_port}"])
-        with Link(both) as link, Link(make_config(connect=[f"tcp/127.0.0.1:{cloud_port}"])) as observer:
+        both = peer_config([f"tcp/127.0.0.1:{shim_port}", f"tcp/127.0.0.1:{cloud_port}"])
+        with Link(both) as link, Link(peer_config([f"tcp/127.0.0.1:{cloud_port}"])) as observer:
             commands = Inbox()
             observer.subscribe(KEYS.torque_raw, commands.put)  # a session of its own, deaf to the fuzz
             link.declare_liveliness(KEYS.alive("robot"))

@@ -123,6 +123,13 @@ def test_up_tracks_like_lockstep_and_leaves_nothing_behind(tmp_path):
     assert 0 <= m["realtime"]["lost_before_shim"]["command"] <= 100
     assert m["receiver"]["accepted"] > 100 and m["receiver"]["rejected"] == 0
 
+    # The shim counted each joint state's delay from the robot's stamp (t_send = t_sample), which is before it
+    # reached the shim: the link in is inside the emulated delay (realtime.shim_delay_from: send).
+    shim = np.load(out / "shim.npz")
+    meas = shim["channel"] == 0
+    t_from, t_in, t_sample = shim["t_from"][meas], shim["t_in"][meas], shim["t_sample"][meas]
+    assert len(t_from) > 9000 and (t_from >= t_sample).all() and (t_from <= t_in).all()
+    assert np.mean(t_from == t_sample) > 0.99 and np.median(t_in - t_from) > 0
     ts = np.load(out / "timeseries.npz")
     assert len(ts["t"]) == 10000
     assert np.isfinite(ts["q_hat_pid"][5:]).all() and np.isfinite(ts["tau_cmd"][5:]).all()

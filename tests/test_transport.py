@@ -85,6 +85,11 @@ def test_make_config_defaults_and_file_overrides(tmp_path):
     over = make_config(mode="peer", connect=["tcp/127.0.0.1:2"], config_file=path)
     assert json.loads(over.get_json("mode")) == "peer"
     assert json.loads(over.get_json("connect/endpoints")) == ["tcp/127.0.0.1:2"]
+    fast = make_config(config_file=path, low_latency=True)
+    assert json.loads(fast.get_json("transport/unicast/lowlatency")) is True
+    assert json.loads(fast.get_json("transport/unicast/qos/enabled")) is False
+    assert json.loads(fast.get_json("mode")) == "client"
+    assert json.loads(kept.get_json("transport/unicast/lowlatency")) is False
     with pytest.raises(ValueError):
         make_config(mode="bridge")
     with pytest.raises(ValueError, match="Endpoints must be"):
@@ -120,13 +125,14 @@ def test_inbox_keeps_order_bounds_and_survives_concurrent_producers():
     assert len(bounded) == 3 and bounded.drain() == [b"\x07", b"\x08", b"\x09"]
 
 
-def test_pub_sub_round_trip_over_explicit_tcp():
+# Both on zenoh's default transport, both on its low-latency one, and one of each (they fall back to the default).
+@pytest.mark.parametrize("robot_fast, cloud_fast", [(False, False), (True, True), (True, False)])
+def test_pub_sub_round_trip_over_explicit_tcp(robot_fast, cloud_fast):
     port = free_port()
     k = key_expressions("r1")
     msg = JointState("r1", 0, 0.001, 0.0011, np.array([0.1, -0.2, 0.3]))
-    with Link(make_config(listen=[f"tcp/127.0.0.1:{port}"]), block_when_congested=True) as robot, Link(
-        make_config(connect=[f"tcp/127.0.0.1:{port}"])
-    ) as cloud:
+    with Link(make_config(listen=[f"tcp/127.0.0.1:{port}"], low_latency=robot_fast), block_when_congested=True) as robot, \
+            Link(make_config(connect=[f"tcp/127.0.0.1:{port}"], low_latency=cloud_fast)) as cloud:
         assert sys.getswitchinterval() <= 0.0005
         inbox = Inbox()
         cloud.subscribe(k.joint_state, inbox.put)

@@ -1,0 +1,63 @@
+"""The shim's lanes against a table of arrivals and deliveries: where a message's delay counts from.
+
+The lanes run without zenoh: a stand-in robot gives them a real delay channel and a member that
+decodes what arrives, so each case is (sender's stamp, arrival at the shim) in, delivery time out.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from delaylab.delay import Channel, ConstantDelay
+from delaylab.messages import JointState
+from delaylab.shim import Lane, Scheduler
+from delaylab.wire import decode, encode
+
+EPOCH = 1000.0  # the robot's t = 0 on the wall clock [s]
+DELAY = 0.020  # the channel's constant delay [s]
+
+
+def lane(delay_from: str) -> Lane:
+    def accept(items, kind, now):
+        return [(stamp - EPOCH, decode(payload), payload) for stamp, payload in items]
+
+    member = SimpleNamespace(accept=accept, run_time=lambda: 0.0, epoch_unix_s=EPOCH,
+                             proc=SimpleNamespace(rt=SimpleNamespace(shim_delay_from=delay_from)))
+    robot = SimpleNamespace(member=member, channels=[Channel(ConstantDelay(DELAY)), None], outputs=("out", None))
+    out = Lane(robot, 0, Scheduler())
+    out.start()
+    return out
+
+
+def arrive(lane_: Lane, seq: int, t_send: float, t_in: float) -> None:
+    """A joint state stamped t_send (= its sample time) reaching the shim at run time t_in."""
+    lane_.put((EPOCH + t_in, encode(JointState("arm0", seq, t_send, t_send, np.zeros(2)))))
+
+
+# (seq, t_send, t_in) in, then per mode (first run time it is due, t_from).  Message 2 left before
+# message 1 reached the shim; message 3 is stamped earlier than 2 (a sender's clock step) and keeps
+# the lane's send times nondecreasing, as a channel needs.
+ARRIVALS = [(0, 1.000, 1.004), (1, 1.001, 1.0105), (2, 1.010, 1.0106), (3, 1.009, 1.0107)]
+EXPECTED = {
+    "send": [(1.020, 1.000), (1.021, 1.001), (1.030, 1.010), (1.030, 1.010)],
+    "arrival": [(1.024, 1.004), (1.0305, 1.0105), (1.0306, 1.0106), (1.0307, 1.0107)],
+}
+
+
+@pytest.mark.parametrize("delay_from", ["send", "arrival"])
+def test_delay_counts_from_the_senders_stamp_or_the_arrival(delay_from):
+    ln = lane(delay_from)
+    for seq, t_send, t_in in ARRIVALS:
+        arrive(ln, seq, t_send, t_in)
+    delivered = {}
+    for t in np.arange(10000, 10400) * 1e-4:  # run time 1.0 to 1.04 s on a 0.1 ms grid
+        for seq, t_sample, t_in, t_from, _ in ln.channel.deliver(float(t)):
+            delivered[seq] = (float(t), t_sample, t_in, t_from)
+    assert sorted(delivered) == [seq for seq, _, _ in ARRIVALS]
+    for (seq, t_send, t_in), (due, t_from) in zip(ARRIVALS, EXPECTED[delay_from]):
+        t_out, *row = delivered[seq]
+        assert t_out == pytest.approx(due, abs=1e-9), f"message {seq}"
+        assert row == pytest.approx([t_send, t_in, t_from], abs=1e-9)
