@@ -98,8 +98,9 @@ def test_up_tracks_like_lockstep_and_leaves_nothing_behind(tmp_path):
 
     Tolerances: tracking error RMS within 5 % (its maximum within 10 %): over 10 s it is the slow decay
     (Ku = 0.1) of the initial offset, which a millisecond of transport cannot change.  Prediction error (~3e-5 rad, set by how old the held
-    sample is) within 2.5x: real time adds ~0.5 ms of transport and shim polling to every measurement's
-    age, the cloud ticks with jitter, and the seeded per-message delays land on other instants.
+    sample is) within 2.5x: real time adds ~0.2 ms of transport (the shim to the cloud, and the shim's
+    lateness) to every measurement's age, the cloud ticks with jitter, and the seeded per-message delays
+    land on other instants.
     """
     out = tmp_path / "rt"
     res = subprocess.run(up_command(out, TEN_SECONDS), capture_output=True, text=True, timeout=120)
