@@ -142,7 +142,11 @@ def run(proc: Process) -> int:
     leader, base_epoch = first
     leader.learn_epoch(base_epoch, base_epoch)
 
-    tune_for_realtime()
+    refused = tune_for_realtime(fifo_priority=proc.rt.cloud_priority)
+    if refused:
+        proc.log.info("%s: ticking with normal scheduling", refused)
+    for m in proc.members:
+        m.status["sched_fifo_priority"] = 0 if refused else proc.rt.cloud_priority
     refused = proc.link.raise_io_priority(proc.rt.io_priority)
     if refused:
         proc.log.info("%s: zenoh I/O threads under normal scheduling", refused)

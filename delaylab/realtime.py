@@ -744,6 +744,7 @@ def collect(sc, out: Path, *, partial: bool = False, extra: dict | None = None) 
                              for seg in segs]
                       for role, segs in (("robot", robots), ("shim", shims), ("cloud", clouds))},
         "robot_sched_fifo_priority": robot["status"].get("sched_fifo_priority"),
+        "cloud_sched_fifo_priority": clouds[-1]["status"].get("sched_fifo_priority") if clouds else None,
         "robot_tick_lateness_s": _pct(r["lateness"]),
         "robot_tick_period_jitter_s": _pct(np.abs(periods - dt)),
         "robot_overruns": robot["status"].get("counters", {}).get("overruns"),

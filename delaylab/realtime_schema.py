@@ -36,6 +36,10 @@ class RealtimeSpec(_Strict):
     # scheduling); 0 = never ask.  Under load it cuts the tick jitter p99 from ~0.5-1 ms to ~40 us.
     robot_priority: Annotated[int, Field(ge=0, le=99)] = 50
     shim_priority: Annotated[int, Field(ge=0, le=99)] = 45  # the shim's delivery loop, SCHED_FIFO as robot_priority
+    # SCHED_FIFO priority of the cloud's tick loop, as robot_priority.  Its receive callbacks run on FIFO I/O threads
+    # and need the GIL the loop holds while it ticks: a loop under normal scheduling, preempted by other processes
+    # while it holds the GIL, would hold them back for a whole time slice (milliseconds).
+    cloud_priority: Annotated[int, Field(ge=0, le=99)] = 40
     # SCHED_FIFO priority of every process's zenoh I/O threads, best effort; 0 = never ask.  Each hop wakes a tx
     # thread in the sender and an rx thread in the receiver: at 45 they no longer queue behind the cloud's tick.
     io_priority: Annotated[int, Field(ge=0, le=99)] = 45

@@ -19,7 +19,7 @@ delivery, on time, where a fixed poll wakes more often and delivers up to a
 poll period late.  The loop and zenoh's I/O threads run in SCHED_FIFO
 (``realtime.shim_priority``, ``realtime.io_priority``) when allowed, so the
 emulated network keeps its timing while the cloud computes; rows and the
-recording are written on a normal thread.
+recording are written on a thread of their own, at the lowest SCHED_FIFO priority.
 Run as ``python -m delaylab.shim SCENARIO ...``.
 """
 
@@ -31,7 +31,7 @@ import threading
 import time
 from collections import deque
 
-from delaylab.clock import tune_for_realtime
+from delaylab.clock import set_fifo_priority, tune_for_realtime
 from delaylab.delay import make_channels
 from delaylab.messages import JointState, TorqueCommand
 from delaylab.realtime import END_GRACE_S, EXIT_FAILED, EXIT_OK, Member, Process, run_process
@@ -44,6 +44,7 @@ DELAY_KEYS = tuple(f"shim/{name}/delay" for name in CHANNELS)
 MAX_WAIT_S = 0.02
 EPOCH_CHECK_S = 1.0
 BOOKS_PERIOD_S = 0.05  # how often the books thread writes the deliveries queued meanwhile [s]
+BOOKS_PRIORITY = 1  # the books thread's SCHED_FIFO priority when the loop has one (see Books._run)
 
 
 class Scheduler:
@@ -149,8 +150,9 @@ class Books:
     reached the shim, t_from the time its delay counts from (t_send or t_in), t_out its delivery.
     """
 
-    def __init__(self, period_s: float = BOOKS_PERIOD_S):
+    def __init__(self, period_s: float = BOOKS_PERIOD_S, priority: int = 0):
         self._period_s = period_s
+        self._priority = priority
         self._queue: deque = deque()
         self.add = self._queue.append
         self._stop = threading.Event()
@@ -158,6 +160,10 @@ class Books:
         self._thread.start()
 
     def _run(self) -> None:
+        # SCHED_FIFO at the lowest priority (best effort): still below the loop and the I/O threads, but never
+        # preempted by other processes' ordinary threads while it holds the GIL they wait for.
+        if self._priority > 0:
+            set_fifo_priority([0], self._priority)
         while not self._stop.wait(self._period_s):
             self._write()
         self._write()
@@ -198,7 +204,7 @@ def run(proc: Process) -> int:
         proc.log.error("no epoch from %s within %.0f s", ", ".join(m.id for m in proc.members), rt.startup_timeout_s)
         return EXIT_FAILED
 
-    books = Books()
+    books = Books(priority=BOOKS_PRIORITY if rt.shim_priority > 0 else 0)
     try:
         deliver(proc, robots, sched, books)
     finally:

@@ -123,6 +123,9 @@ def test_up_tracks_like_lockstep_and_leaves_nothing_behind(tmp_path):
     assert 0 <= m["realtime"]["lost_before_shim"]["measurement"] <= 100
     assert 0 <= m["realtime"]["lost_before_shim"]["command"] <= 100
     assert m["receiver"]["accepted"] > 100 and m["receiver"]["rejected"] == 0
+    # The robot's and the cloud's loops both run in SCHED_FIFO where the machine allows it, or neither.
+    rt = m["realtime"]
+    assert (rt["robot_sched_fifo_priority"], rt["cloud_sched_fifo_priority"]) in [(50, 40), (0, 0)]
 
     # The shim counted each joint state's delay from the robot's stamp (t_send = t_sample), which is before it
     # reached the shim: the link in is inside the emulated delay (realtime.shim_delay_from: send).

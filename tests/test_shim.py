@@ -6,6 +6,10 @@ decodes what arrives, so each case is (sender's stamp, arrival at the shim) in, 
 
 from __future__ import annotations
 
+import os
+import sys
+import threading
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -13,7 +17,8 @@ import pytest
 
 from delaylab.delay import Channel, ConstantDelay
 from delaylab.messages import JointState
-from delaylab.shim import Lane, Scheduler
+from delaylab.clock import set_fifo_priority
+from delaylab.shim import BOOKS_PRIORITY, Books, Lane, Scheduler
 from delaylab.wire import decode, encode
 
 EPOCH = 1000.0  # the robot's t = 0 on the wall clock [s]
@@ -61,3 +66,21 @@ def test_delay_counts_from_the_senders_stamp_or_the_arrival(delay_from):
         t_out, *row = delivered[seq]
         assert t_out == pytest.approx(due, abs=1e-9), f"message {seq}"
         assert row == pytest.approx([t_send, t_in, t_from], abs=1e-9)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO is Linux's")
+def test_books_thread_runs_in_fifo_at_the_lowest_priority_only_when_asked():
+    """The books thread takes the GIL the delivery loop needs: in SCHED_FIFO no ordinary thread preempts it."""
+    me = threading.get_native_id()
+    allowed = set_fifo_priority([me], 1) is None
+    os.sched_setscheduler(me, os.SCHED_OTHER, os.sched_param(0))
+    for priority in (BOOKS_PRIORITY, 0):
+        books = Books(period_s=0.01, priority=priority)
+        try:
+            time.sleep(0.05)
+            tid = books._thread.native_id
+            fifo = priority > 0 and allowed
+            assert os.sched_getscheduler(tid) == (os.SCHED_FIFO if fifo else os.SCHED_OTHER)
+            assert os.sched_getparam(tid).sched_priority == (BOOKS_PRIORITY if fifo else 0)
+        finally:
+            books.close()
