@@ -361,7 +361,12 @@ class Link:
         return self._keep(self.session.liveliness().declare_token(token_key))
 
     def watch_liveliness(self, key_pattern: str, on_change: Callable[[str, bool], None]) -> Any:
-        """Call ``on_change(key, alive)`` for tokens matching the pattern, including ones already up."""
+        """Call ``on_change(key, alive)`` for tokens matching the pattern, including ones already up.
+
+        On zenoh's rx thread, as :meth:`subscribe` (so quick, never blocking): on a Python thread of
+        zenoh's own, under normal scheduling, a callback preempted while it holds the GIL would hold
+        back every SCHED_FIFO thread of the process that needs it.
+        """
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -370,7 +375,8 @@ class Link:
                 log.exception("liveliness callback for %s failed", key_pattern)
 
         return self._keep(
-            self.session.liveliness().declare_subscriber(key_pattern, on_sample, history=True)
+            self.session.liveliness().declare_subscriber(
+                key_pattern, zenoh.handlers.Callback(on_sample, indirect=False), history=True)
         )
 
     def _keep(self, handle: Any) -> Any:
