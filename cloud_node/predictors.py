@@ -45,6 +45,12 @@ class PredictionHistory:
     def __len__(self) -> int:
         return len(self._t)
 
+    def clear(self) -> None:
+        """Forget every entry, keeping the buffer: a reset costs nothing (a new one is ~1 ms of row views)."""
+        self._t.clear()
+        self._c_t.clear()
+        self._c.clear()
+
     def append(self, t: float, x: np.ndarray, c: np.ndarray | None = None) -> None:
         """A new newest entry x at t; with ``c``, also the correction applied from t on."""
         self.new_row(t)[:] = x
@@ -175,7 +181,7 @@ class _IntegratingPredictor(_Prediction):
         self.x[self.n :] = qd_hat0
         self.c[:] = 0.0
         self._step_h = math.nan
-        self.history = PredictionHistory(2 * self.n, self.history.horizon_s)
+        self.history.clear()
         self.history.append(self.t, self.x, self.c)
 
     def _correction_changed(self) -> None:

@@ -62,6 +62,12 @@ class ServedRobot:
         self.completed = False  # reached the end of its run
         self.ticks_done = 0
 
+    def declare_series(self) -> None:
+        """Send the recording's series styles now, so the first tick does not (~20 ms); restarts its flush clock."""
+        zero = np.zeros(self.member.dof)
+        self.logger.declare(q_desired=zero, y=zero, tau_cmd=zero, effective_delay=0.0,
+                            **{key: zero for key, _, _ in self.hat_keys})
+
     def learn_epoch(self, epoch_unix_s: float, base_epoch_unix_s: float) -> None:
         self.member.set_epoch(epoch_unix_s)
         self.offset = base_epoch_unix_s - epoch_unix_s
@@ -152,6 +158,8 @@ def run(proc: Process) -> int:
         proc.log.info("%s: zenoh I/O threads under normal scheduling", refused)
     for m in proc.members:
         m.status["io_fifo_priority"] = 0 if refused else proc.rt.io_priority
+    for r in robots:
+        r.declare_series()
     clock = RunClock(base_epoch)
     now = clock()
     # A robot already running is joined at the next tick; otherwise the first tick is at its t = 0.

@@ -326,10 +326,14 @@ class Member:
     # -- liveliness and epoch
 
     def go_live(self) -> None:
-        """Watch the other participants of this robot, then announce this one."""
+        """Declare what this role publishes for the robot, watch the other participants, then announce this one."""
         link = self.proc.link
-        link.watch_liveliness(self.keys.alive_any, self._on_peer)
-        link.declare_liveliness(self.keys.alive(self.proc.role))
+        k = self.keys
+        for key in {"robot": (k.joint_state_raw, k.epoch), "shim": (k.joint_state, k.torque),
+                    "cloud": (k.torque_raw,)}.get(self.proc.role, ()):
+            link.declare_publisher(key)
+        link.watch_liveliness(k.alive_any, self._on_peer)
+        link.declare_liveliness(k.alive(self.proc.role))
 
     def _on_peer(self, key: str, alive: bool) -> None:
         role = key.rsplit("/", 1)[-1]
@@ -778,7 +782,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-_OUTPUTS = re.compile(r"(robot|shim|cloud|router)(-\d+)?(\.[a-z]+)?\.(json|rows|npz|rrd|log|tmp\.npz|json\.tmp)"
+_OUTPUTS = re.compile(r"(robot|shim|cloud|router|idle_poll)(-\d+)?(\.[a-z]+)?\.(json|rows|npz|rrd|log|tmp\.npz|json\.tmp)"
                       r"|metrics\.json|timeseries\.npz|recording\.rrd")
 
 
@@ -925,7 +929,17 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
     for s in previous:
         signal.signal(s, on_signal)
     wall0 = time.monotonic()
+    pollers = []
     try:
+        if rt.idle_poll:
+            if hasattr(os, "sched_setaffinity"):
+                for cpu in sorted(os.sched_getaffinity(0)):
+                    name = f"idle_poll:{cpu}"
+                    cmd = [sys.executable, "-m", "delaylab.idle_poll", "--cpu", str(cpu), "--parent", str(os.getpid())]
+                    children[name] = Child(name, cmd, out / "idle_poll.log", quiet)
+                    pollers.append(name)
+            else:
+                log.warning("realtime.idle_poll: needs Linux (sched_setaffinity, SCHED_IDLE); running without")
         if rt.transport == "router":
             router_cmd = [sys.executable, "-m", "delaylab.transport", "router", "--listen",
                           f"{rt.protocol}/127.0.0.1:{ports['router']}"] + (["--config", config] if config else []) \
@@ -964,7 +978,7 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
     finally:
         for s in previous:
             signal.signal(s, signal.SIG_IGN)
-        order = [children[r] for r in (*robots, "shim", "cloud", "router") if r in children]
+        order = [children[r] for r in (*robots, "shim", "cloud", "router", *pollers) if r in children]
         stop_children(order, rt.stop_grace_s)
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -974,7 +988,8 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
     if failure:
         log.error("%s", failure)
     codes = {r.partition(":")[2] or "robot": children[r].proc.returncode for r in robots if r in children}
-    extra = {"transport": f"{rt.transport}/{rt.protocol}", "restarts": dict(restarts), "interrupted": interrupted,
+    extra = {"transport": f"{rt.transport}/{rt.protocol}", "idle_pollers": len(pollers), "restarts": dict(restarts),
+             "interrupted": interrupted,
              "failure": failure, "up_wall_time_s": time.monotonic() - wall0}
     extra.update({"robot_exit_codes": codes} if sc.fleet else {"robot_exit_code": codes.get("robot")})
     try:

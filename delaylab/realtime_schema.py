@@ -48,6 +48,11 @@ class RealtimeSpec(_Strict):
     # it is shorter; "arrival", the instant it reached the shim, so the link's latency adds to the delay (for
     # peers whose clocks are not synchronised, where t_send is off by their skew).
     shim_delay_from: Literal["send", "arrival"] = "send"
+    # `up` also runs a busy loop in SCHED_IDLE on every CPU for the run (delaylab/idle_poll.py), so no CPU halts
+    # between messages: on a VM whose idle vCPUs the host deschedules, each wake-up costs ~0.1 ms and the tail
+    # comes in episodes of milliseconds.  SCHED_IDLE takes only time no other thread wants, but the machine (and
+    # its host) sees every CPU 100 % busy, so it is off unless asked for.  Linux only.
+    idle_poll: bool = False
     future_tolerance_s: NonNegFloat = 0.05  # a message stamped further ahead than this is dropped (clock skew) [s]
     log_rate_hz: PosFloat = 50.0  # live recording rate of each quantity [Hz]
     stop_grace_s: PosFloat = 5.0  # `up`: SIGTERM, then SIGKILL after this long [s]

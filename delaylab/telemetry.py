@@ -454,6 +454,9 @@ class NullLogger:
     def log_tick(self, now: float, **named_vectors: Any) -> None:
         pass
 
+    def declare(self, **named_vectors: Any) -> None:
+        pass
+
     def flush(self) -> None:
         pass
 
@@ -499,6 +502,22 @@ class LiveLogger:
         self._values: dict[str, list[np.ndarray]] = {}
         self._paths: dict[str, list[str]] = {}
         self._styled: set[str] = set()
+        self._last_flush = time.monotonic()
+
+    def declare(self, **named_vectors: Any) -> None:
+        """Send the series styles of these quantities (values give only their widths) now, before a loop.
+
+        The first flush of a quantity sends its styles too, ~20 ms in all: inside a control loop's first
+        tick that is a 20 ms stall.  The flush clock restarts here.
+        """
+        for key, value in named_vectors.items():
+            if key not in self._paths:
+                self._paths[key] = entity_paths(key, None if np.ndim(value) == 0 else len(value), self._joint_names)
+                self._times[key], self._values[key] = [], []
+            if key not in self._styled:
+                for path in self._paths[key]:
+                    _log_series_style(self._rec, path, self._predictor_names, self._in_loop, self._prefix)
+                self._styled.add(key)
         self._last_flush = time.monotonic()
 
     def log_tick(self, now: float, **named_vectors: Any) -> None:

@@ -324,6 +324,15 @@ class Link:
             publisher = self._declare_publisher(key)
         publisher.put(payload)
 
+    def declare_publisher(self, key: str) -> None:
+        """Declare the publisher for ``key`` now, not at its first :meth:`publish`.
+
+        A declaration goes through zenoh's runtime and its peers: at a run's first message it once held a
+        shim's deliveries back for 55 ms.
+        """
+        if key not in self._publishers:
+            self._declare_publisher(key)
+
     def _declare_publisher(self, key: str) -> zenoh.Publisher:
         with self._lock:
             publisher = self._publishers.get(key)

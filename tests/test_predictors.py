@@ -123,6 +123,17 @@ def test_history_table_of_inserts_and_reads():
             assert got[0][0] == pytest.approx(x) and got[1][0] == c and got[2] is newest
 
 
+def test_history_clear_forgets_every_entry_and_the_corrections():
+    h = PredictionHistory(1, horizon_s=10.0, capacity=4)
+    for t in range(10):  # past the capacity: the buffer has grown
+        h.append(float(t), np.array([t]), np.array([t + 0.5]))
+    h.clear()
+    assert len(h) == 0 and h.lookup(5.0) is None
+    h.append(20.0, np.array([7.0]))
+    assert h.lookup(25.0) == ([7.0], [0.0], True)  # no correction left from before the clear
+    assert h.lookup(15.0) is None
+
+
 def test_history_discards_beyond_horizon_and_keeps_recent():
     h = PredictionHistory(1, horizon_s=1.0, capacity=8)
     for k in range(100):

@@ -23,6 +23,13 @@ PAPER = REPO / "scenarios" / "paper.yaml"
 TEN_SECONDS = ["duration_s=10", "metrics.transient_s=5"]
 
 
+def cmdline(pid: int) -> str:
+    try:
+        return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
 def processes_mentioning(text: str) -> list[int]:
     """Pids of live processes whose command line contains ``text`` (read from /proc, no psutil)."""
     found = []
@@ -77,6 +84,26 @@ def test_row_log_survives_a_torn_write(tmp_path):
     got = read_rows(tmp_path / "x.rows")
     np.testing.assert_array_equal(got["t"], [0.0, 0.1, 0.2])
     np.testing.assert_array_equal(got["q"], [[0, 0], [1, -1], [2, -2]])
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_IDLE and CPU affinity are Linux's")
+def test_idle_poller_spins_in_sched_idle_and_stops_when_orphaned_or_told():
+    cpu = min(os.sched_getaffinity(0))
+    cmd = [sys.executable, "-m", "delaylab.idle_poll", "--cpu", str(cpu), "--parent"]
+    orphan = subprocess.run([*cmd, "1"], capture_output=True, text=True, timeout=10)  # pid 1 is not its parent
+    assert orphan.returncode == 0 and f"CPU {cpu} (SCHED_IDLE)" in orphan.stdout
+    told = subprocess.Popen([*cmd, str(os.getpid())], stdout=subprocess.PIPE, text=True)
+    try:
+        assert "SCHED_IDLE" in told.stdout.readline()
+        assert told.poll() is None and os.sched_getscheduler(told.pid) == os.SCHED_IDLE
+        assert os.sched_getaffinity(told.pid) == {cpu}
+        told.send_signal(signal.SIGTERM)
+        assert told.wait(timeout=5) == 0
+    finally:
+        if told.poll() is None:
+            told.kill()
+    bad = subprocess.run([*cmd[:4], "4096", "--parent", "1"], capture_output=True, text=True, timeout=10)
+    assert bad.returncode == 2 and "--cpu 4096: not one of this process's CPUs" in bad.stderr
 
 
 def test_claim_stem_numbers_restarts(tmp_path):
@@ -206,12 +233,18 @@ def test_killed_mid_run_robot_goes_safe_and_resumes(tmp_path, role, module):
 
 
 def test_ctrl_c_stops_everything_and_keeps_a_partial_run(tmp_path):
+    """Also with the idle pollers (realtime.idle_poll): one per CPU, in SCHED_IDLE, gone with the rest."""
     out = tmp_path / "rt"
-    up = subprocess.Popen(up_command(out, ["duration_s=60"]), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                          text=True)
+    up = subprocess.Popen(up_command(out, ["duration_s=60", "realtime.idle_poll=true"]), stdout=subprocess.DEVNULL,
+                          stderr=subprocess.PIPE, text=True)
+    pollers = "delaylab.idle_poll --cpu"
     try:
         wait_for(lambda: robot_time(out) > 1.5, 40, "the robot to reach t = 1.5 s")
         assert len(processes_mentioning(str(out))) >= 4  # up, robot, shim, cloud
+        polling = [pid for pid in processes_mentioning(pollers) if f"--parent {up.pid}" in cmdline(pid)]
+        assert len(polling) == len(os.sched_getaffinity(0))
+        assert all(os.sched_getscheduler(pid) == os.SCHED_IDLE for pid in polling)
+        assert sorted(next(iter(os.sched_getaffinity(pid))) for pid in polling) == sorted(os.sched_getaffinity(0))
         started = time.monotonic()
         up.send_signal(signal.SIGINT)
         _, err = up.communicate(timeout=30)
@@ -222,8 +255,10 @@ def test_ctrl_c_stops_everything_and_keeps_a_partial_run(tmp_path):
     assert up.returncode == 1, err[-3000:]
     assert stop_s < RealtimeSpec().stop_grace_s  # every process stopped on SIGTERM, none had to be killed
     assert processes_mentioning(str(out)) == []
+    assert not any(f"--parent {up.pid}" in cmdline(pid) for pid in processes_mentioning(pollers))
     m = json.loads((out / "metrics.json").read_text())
     assert m["partial"] is True and m["realtime"]["interrupted"] is True
+    assert m["realtime"]["idle_pollers"] == len(os.sched_getaffinity(0))
     for role in ("robot", "shim", "cloud"):
         status = json.loads((out / f"{role}.json").read_text())
         assert status["stopped_by"] == "SIGTERM"

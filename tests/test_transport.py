@@ -136,7 +136,10 @@ def test_pub_sub_round_trip_over_explicit_tcp(robot_fast, cloud_fast):
         assert sys.getswitchinterval() <= 0.0005
         inbox = Inbox()
         cloud.subscribe(k.joint_state, inbox.put)
+        robot.declare_publisher(k.joint_state)  # up front; publish then reuses it
+        declared = len(robot._handles)
         first = publish_until_received(robot, k.joint_state, encode(msg), inbox)
+        assert len(robot._handles) == declared
         out = decode(first[0], expected_robot_id="r1", expected_dof=3)
         assert out.seq == 0 and np.array_equal(out.q, msg.q)
         assert robot.connected_peers() == 1 and cloud.connected_peers() == 1
