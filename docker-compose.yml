@@ -32,6 +32,7 @@ services:
 
   router:
     <<: *image
+    # --low-latency as the scenario's realtime.zenoh_low_latency (default true): every session of a run must agree.
     command: ["python", "-m", "delaylab.transport", "router", "--listen", "tcp/0.0.0.0:7447", "--low-latency"]
 
   viewer:

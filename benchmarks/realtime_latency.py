@@ -134,13 +134,14 @@ def main() -> int:
           f"recording {'off' if args.no_recording else 'on'}, delay counted from {rt.shim_delay_from}, {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.2f}; verdict {m['verdict']}, exit {code}")
     print(f"SCHED_FIFO priorities asked for: robot {rt.robot_priority}, shim loop {rt.shim_priority}, "
-          f"zenoh I/O threads {rt.io_priority} (0 = normal scheduling)")
+          f"cloud loop {rt.cloud_priority}, zenoh I/O threads {rt.io_priority}, shim books thread 1 "
+          f"(0 = normal scheduling); idle pollers {'on' if rt.idle_poll else 'off'}")
     print(f"joint states seen by the cloud: {len(overhead)}")
     print(f"one-way overhead (age at cloud - scheduled)  {pct(overhead)}")
     print(f"  shim lateness (delivered - scheduled)      {pct(legs[:, 1])}")
     print(f"  shim -> cloud                              {pct(legs[:, 2])}")
-    print(f"robot -> shim ({'inside the delay unless longer' if rt.shim_delay_from == 'send' else 'added to the delay'})"
-          f"{' ' * (14 if rt.shim_delay_from == 'send' else 23)}{pct(legs[:, 0])}")
+    label = "inside the delay unless longer" if rt.shim_delay_from == "send" else "added to the delay"
+    print(f"{'robot -> shim (' + label + ')':45s}{pct(legs[:, 0])}")
     print(f"UDP ping-pong half-RTT (two processes)       {pct(udp)}")
     print(f"UDP one-way at {1 / dt:g} Hz to a blocking receiver   {pct(udp_1k)}")
     for q in (50, 99):

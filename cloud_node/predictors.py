@@ -46,7 +46,7 @@ class PredictionHistory:
         return len(self._t)
 
     def clear(self) -> None:
-        """Forget every entry, keeping the buffer: a reset costs nothing (a new one is ~1 ms of row views)."""
+        """Forget every entry, keeping the buffer: a reset costs nothing (a new one is 0.8-1.7 ms of row views)."""
         self._t.clear()
         self._c_t.clear()
         self._c.clear()

@@ -64,9 +64,13 @@ class ServedRobot:
 
     def declare_series(self) -> None:
         """Send the recording's series styles now, so the first tick does not (~20 ms); restarts its flush clock."""
-        zero = np.zeros(self.member.dof)
-        self.logger.declare(q_desired=zero, y=zero, tau_cmd=zero, effective_delay=0.0,
-                            **{key: zero for key, _, _ in self.hat_keys})
+        self.logger.declare(**self._series(self.nan_y, 0.0))
+
+    def _series(self, y, effective_delay: float) -> dict:
+        """What the live recording shows of this robot at a tick, by LiveLogger key."""
+        cloud = self.cloud
+        return dict(q_desired=cloud.q_d, y=y, tau_cmd=cloud.u, effective_delay=effective_delay,
+                    **{key: getattr(p, attr) for key, p, attr in self.hat_keys})
 
     def learn_epoch(self, epoch_unix_s: float, base_epoch_unix_s: float) -> None:
         self.member.set_epoch(epoch_unix_s)
@@ -100,8 +104,7 @@ class ServedRobot:
         y, y_t = (self.nan_y, np.nan) if held is None else (held.q, held.t_sample)
         self.ticks.add(now, cloud.q_d, y, y_t, cloud.u, lateness,
                        *(v for p in cloud.predictors for v in (p.q_hat, p.qd_hat)))
-        self.logger.log_tick(now, q_desired=cloud.q_d, y=y, tau_cmd=cloud.u, effective_delay=now - y_t,
-                             **{key: getattr(p, attr) for key, p, attr in self.hat_keys})
+        self.logger.log_tick(now, **self._series(y, now - y_t))
         self.ticks_done += 1
         if self.ticks_done % CHECK_EVERY == 0:
             limit = member.sc.metrics.divergence_limit
@@ -148,6 +151,8 @@ def run(proc: Process) -> int:
     leader, base_epoch = first
     leader.learn_epoch(base_epoch, base_epoch)
 
+    for r in robots:
+        r.declare_series()  # before SCHED_FIFO: a thread the recording starts now would inherit it
     refused = tune_for_realtime(fifo_priority=proc.rt.cloud_priority)
     if refused:
         proc.log.info("%s: ticking with normal scheduling", refused)
@@ -158,8 +163,6 @@ def run(proc: Process) -> int:
         proc.log.info("%s: zenoh I/O threads under normal scheduling", refused)
     for m in proc.members:
         m.status["io_fifo_priority"] = 0 if refused else proc.rt.io_priority
-    for r in robots:
-        r.declare_series()
     clock = RunClock(base_epoch)
     now = clock()
     # A robot already running is joined at the next tick; otherwise the first tick is at its t = 0.

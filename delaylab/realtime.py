@@ -711,8 +711,10 @@ def collect(sc, out: Path, *, partial: bool = False, extra: dict | None = None) 
     shims = _segments(out, "shim")
     for channel_index, channel in enumerate(("measurement", "command")):
         parts = [s["data"] for s in shims if len(s["data"].get("channel", ())) > 0]
-        # The delay as emulated: delivery minus the time it counted from (realtime.shim_delay_from).
-        sel = [(d["t_out"][d["channel"] == channel_index], d["t_from"][d["channel"] == channel_index]) for d in parts]
+        # The delay as emulated: delivery minus the time it counted from (realtime.shim_delay_from; a run
+        # recorded before the shim kept t_from counted from the arrival, t_in).
+        sel = [(d["t_out"][d["channel"] == channel_index], d.get("t_from", d["t_in"])[d["channel"] == channel_index])
+               for d in parts]
         t_out = np.concatenate([a for a, _ in sel]) if sel else np.zeros(0)
         t_from = np.concatenate([b for _, b in sel]) if sel else np.zeros(0)
         ts[f"shim_t_{channel}"] = t_out

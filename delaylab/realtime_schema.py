@@ -38,7 +38,8 @@ class RealtimeSpec(_Strict):
     shim_priority: Annotated[int, Field(ge=0, le=99)] = 45  # the shim's delivery loop, SCHED_FIFO as robot_priority
     # SCHED_FIFO priority of the cloud's tick loop, as robot_priority.  Its receive callbacks run on FIFO I/O threads
     # and need the GIL the loop holds while it ticks: a loop under normal scheduling, preempted by other processes
-    # while it holds the GIL, would hold them back for a whole time slice (milliseconds).
+    # while it holds the GIL, would hold them back for a whole time slice (milliseconds).  A cloud that cannot keep
+    # up (never sleeps) then takes a CPU from ordinary processes, which the kernel's RT throttling leaves 5 %.
     cloud_priority: Annotated[int, Field(ge=0, le=99)] = 40
     # SCHED_FIFO priority of every process's zenoh I/O threads, best effort; 0 = never ask.  Each hop wakes a tx
     # thread in the sender and an rx thread in the receiver: at 45 they no longer queue behind the cloud's tick.

@@ -6,10 +6,10 @@
 The channels are the lockstep's (``make_channels(sc.network, sc.seed)``), a pair
 per robot served (a fleet's robots each have their own delay processes and
 epoch; times are each robot's own).  A message enters its channel at its
-sender's stamp t_send (``realtime.shim_delay_from: send``, the default), so it
-leaves at t_send + delay as in lockstep and the link into the shim costs
-nothing unless it takes longer than the delay; or at the instant it reached the
-shim (``arrival``), for peers without a shared clock.  Each buffer is decoded only to validate it (drops are counted by
+sender's stamp t_send (``realtime.shim_delay_from: send``, the default; never
+later than its arrival), so it leaves at t_send + delay as in lockstep and the
+link into the shim costs nothing unless it takes longer than the delay; or at
+the instant it reached the shim (``arrival``), for peers without a shared clock.  Each buffer is decoded only to validate it (drops are counted by
 reason); the original bytes are forwarded.
 
 Arrivals go into their channel on zenoh's callback thread, so the loop never
@@ -99,8 +99,10 @@ class Lane:
         member, channel = self.member, self.channel
         from_send = self._from_send
         for t_in, msg, payload in member.accept(items, self.kind, member.run_time()):
-            # Channels need nondecreasing send times; zenoh may run callbacks on several threads.
-            t_from = self._last_from = max(msg.t_send if from_send else t_in, self._last_from)
+            # Never from later than the arrival (a stamp ahead of the shim's clock would hold this message, and,
+            # through the next line, every later one); nondecreasing, as channels need (zenoh may run callbacks
+            # on several threads).
+            t_from = self._last_from = max(min(msg.t_send, t_in) if from_send else t_in, self._last_from)
             channel.send((msg.seq, msg.t_sample, t_in, t_from, payload), t_from)
         arrival = channel.next_arrival()
         sched = self.sched

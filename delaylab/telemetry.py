@@ -511,14 +511,20 @@ class LiveLogger:
         tick that is a 20 ms stall.  The flush clock restarts here.
         """
         for key, value in named_vectors.items():
-            if key not in self._paths:
-                self._paths[key] = entity_paths(key, None if np.ndim(value) == 0 else len(value), self._joint_names)
-                self._times[key], self._values[key] = [], []
-            if key not in self._styled:
-                for path in self._paths[key]:
-                    _log_series_style(self._rec, path, self._predictor_names, self._in_loop, self._prefix)
-                self._styled.add(key)
+            self._add_key(key, value)
+            self._style(key)
         self._last_flush = time.monotonic()
+
+    def _add_key(self, key: str, value: Any) -> None:
+        if key not in self._paths:
+            self._paths[key] = entity_paths(key, None if np.ndim(value) == 0 else len(value), self._joint_names)
+            self._times[key], self._values[key] = [], []
+
+    def _style(self, key: str) -> None:
+        if key not in self._styled:
+            for path in self._paths[key]:
+                _log_series_style(self._rec, path, self._predictor_names, self._in_loop, self._prefix)
+            self._styled.add(key)
 
     def log_tick(self, now: float, **named_vectors: Any) -> None:
         """Record the given quantities at time ``now`` [s] if each is due at the logger's rate."""
@@ -529,10 +535,7 @@ class LiveLogger:
                 continue
             next_due = now + self._period if due is None or now >= due + self._period else due + self._period
             self._next_due[key] = next_due
-            if key not in self._paths:
-                width = None if np.ndim(value) == 0 else len(value)
-                self._paths[key] = entity_paths(key, width, self._joint_names)
-                self._times[key], self._values[key] = [], []
+            self._add_key(key, value)
             self._times[key].append(now)
             self._values[key].append(np.array(value, dtype=np.float64, ndmin=1))
             accepted = True
@@ -547,10 +550,7 @@ class LiveLogger:
                 continue
             values = np.stack(self._values[key])
             t = np.asarray(times, dtype=np.float64)
-            if key not in self._styled:
-                for path in self._paths[key]:
-                    _log_series_style(self._rec, path, self._predictor_names, self._in_loop, self._prefix)
-                self._styled.add(key)
+            self._style(key)
             tcol = _time_column(t)
             for path, column in zip(self._paths[key], values.T):
                 _send_scalars(self._rec, self._prefix + path, t, column, tcol)

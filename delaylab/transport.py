@@ -330,8 +330,7 @@ class Link:
         A declaration goes through zenoh's runtime and its peers: at a run's first message it once held a
         shim's deliveries back for 55 ms.
         """
-        if key not in self._publishers:
-            self._declare_publisher(key)
+        self._declare_publisher(key)
 
     def _declare_publisher(self, key: str) -> zenoh.Publisher:
         with self._lock:

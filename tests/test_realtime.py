@@ -90,7 +90,7 @@ def test_row_log_survives_a_torn_write(tmp_path):
 def test_idle_poller_spins_in_sched_idle_and_stops_when_orphaned_or_told():
     cpu = min(os.sched_getaffinity(0))
     cmd = [sys.executable, "-m", "delaylab.idle_poll", "--cpu", str(cpu), "--parent"]
-    orphan = subprocess.run([*cmd, "1"], capture_output=True, text=True, timeout=10)  # pid 1 is not its parent
+    orphan = subprocess.run([*cmd, "0"], capture_output=True, text=True, timeout=10)  # no process has pid 0
     assert orphan.returncode == 0 and f"CPU {cpu} (SCHED_IDLE)" in orphan.stdout
     told = subprocess.Popen([*cmd, str(os.getpid())], stdout=subprocess.PIPE, text=True)
     try:
@@ -102,7 +102,7 @@ def test_idle_poller_spins_in_sched_idle_and_stops_when_orphaned_or_told():
     finally:
         if told.poll() is None:
             told.kill()
-    bad = subprocess.run([*cmd[:4], "4096", "--parent", "1"], capture_output=True, text=True, timeout=10)
+    bad = subprocess.run([*cmd[:4], "4096", "--parent", "0"], capture_output=True, text=True, timeout=10)
     assert bad.returncode == 2 and "--cpu 4096: not one of this process's CPUs" in bad.stderr
 
 

@@ -44,23 +44,30 @@ def arrive(lane_: Lane, seq: int, t_send: float, t_in: float) -> None:
 
 # (seq, t_send, t_in) in, then per mode (first run time it is due, t_from).  Message 2 left before
 # message 1 reached the shim; message 3 is stamped earlier than 2 (a sender's clock step) and keeps
-# the lane's send times nondecreasing, as a channel needs.
-ARRIVALS = [(0, 1.000, 1.004), (1, 1.001, 1.0105), (2, 1.010, 1.0106), (3, 1.009, 1.0107)]
+# the lane's send times nondecreasing, as a channel needs; message 4 arrives after its due time and
+# leaves at once; message 5 is stamped far ahead of the shim's clock and counts from its arrival, and
+# message 6 is not held back by it.
+ARRIVALS = [(0, 1.000, 1.004), (1, 1.001, 1.0105), (2, 1.010, 1.0106), (3, 1.009, 1.0107), (4, 1.012, 1.0353),
+            (5, 9.000, 1.0354), (6, 1.0355, 1.0356)]
 EXPECTED = {
-    "send": [(1.020, 1.000), (1.021, 1.001), (1.030, 1.010), (1.030, 1.010)],
-    "arrival": [(1.024, 1.004), (1.0305, 1.0105), (1.0306, 1.0106), (1.0307, 1.0107)],
+    "send": [(1.020, 1.000), (1.021, 1.001), (1.030, 1.010), (1.030, 1.010), (1.0353, 1.012), (1.0554, 1.0354),
+             (1.0555, 1.0355)],
+    "arrival": [(1.024, 1.004), (1.0305, 1.0105), (1.0306, 1.0106), (1.0307, 1.0107), (1.0553, 1.0353),
+                (1.0554, 1.0354), (1.0556, 1.0356)],
 }
 
 
 @pytest.mark.parametrize("delay_from", ["send", "arrival"])
 def test_delay_counts_from_the_senders_stamp_or_the_arrival(delay_from):
+    """Arrivals and delivery polls in time order on a 0.1 ms grid, as the shim's callbacks and loop see them."""
     ln = lane(delay_from)
-    for seq, t_send, t_in in ARRIVALS:
-        arrive(ln, seq, t_send, t_in)
+    pending = sorted(ARRIVALS, key=lambda a: a[2])
     delivered = {}
-    for t in np.arange(10000, 10400) * 1e-4:  # run time 1.0 to 1.04 s on a 0.1 ms grid
-        for seq, t_sample, t_in, t_from, _ in ln.channel.deliver(float(t)):
-            delivered[seq] = (float(t), t_sample, t_in, t_from)
+    for t in (np.arange(10000, 10700) * 1e-4).tolist():  # run time 1.0 to 1.07 s
+        while pending and pending[0][2] <= t + 1e-12:
+            arrive(ln, *pending.pop(0))
+        for seq, t_sample, t_in, t_from, _ in ln.channel.deliver(t):
+            delivered[seq] = (t, t_sample, t_in, t_from)
     assert sorted(delivered) == [seq for seq, _, _ in ARRIVALS]
     for (seq, t_send, t_in), (due, t_from) in zip(ARRIVALS, EXPECTED[delay_from]):
         t_out, *row = delivered[seq]
@@ -72,14 +79,19 @@ def test_delay_counts_from_the_senders_stamp_or_the_arrival(delay_from):
 def test_books_thread_runs_in_fifo_at_the_lowest_priority_only_when_asked():
     """The books thread takes the GIL the delivery loop needs: in SCHED_FIFO no ordinary thread preempts it."""
     me = threading.get_native_id()
-    allowed = set_fifo_priority([me], 1) is None
-    os.sched_setscheduler(me, os.SCHED_OTHER, os.sched_param(0))
+    try:
+        allowed = set_fifo_priority([me], 1) is None
+    finally:
+        os.sched_setscheduler(me, os.SCHED_OTHER, os.sched_param(0))
     for priority in (BOOKS_PRIORITY, 0):
         books = Books(period_s=0.01, priority=priority)
         try:
-            time.sleep(0.05)
-            tid = books._thread.native_id
             fifo = priority > 0 and allowed
+            tid = books._thread.native_id
+            deadline = time.monotonic() + 5.0  # the thread sets its own scheduling as it starts
+            while fifo and os.sched_getscheduler(tid) != os.SCHED_FIFO and time.monotonic() < deadline:
+                time.sleep(0.001)
+            time.sleep(0.02)  # and one books period later it is still so
             assert os.sched_getscheduler(tid) == (os.SCHED_FIFO if fifo else os.SCHED_OTHER)
             assert os.sched_getparam(tid).sched_priority == (BOOKS_PRIORITY if fifo else 0)
         finally:

@@ -374,9 +374,10 @@ class _RecordingSpy:
 
     def __init__(self):
         self.sent: list[str] = []
+        self.logged: list[str] = []  # static logs: the series styles
 
     def log(self, path, *args, **kwargs):
-        pass
+        self.logged.append(path)
 
     def send_columns(self, path, indexes, columns):
         self.sent.append(path)
@@ -402,3 +403,19 @@ def test_live_logger_flushes_on_wall_clock(monkeypatch):
     assert len(spy.sent) == 2, "ticks between due times are dropped, so a flush with nothing new sends nothing"
     logger.log_tick(0.12, q=np.zeros(2))
     assert len(spy.sent) == 4
+
+
+def test_live_logger_declare_sends_styles_before_any_data_and_restarts_the_flush_clock(monkeypatch):
+    clock = [100.0]
+    monkeypatch.setattr(tl.time, "monotonic", lambda: clock[0])
+    spy = _RecordingSpy()
+    logger = tl.LiveLogger(spy, rate_hz=50.0, flush_interval=0.2)
+    clock[0] += 5.0  # a long wait for the epoch: without declare the first tick would flush
+    logger.declare(q=np.zeros(2), effective_delay=0.0)
+    assert sorted(spy.logged) == ["delay/effective", "joint/0/q", "joint/1/q"] and spy.sent == []
+    logger.log_tick(0.0, q=np.zeros(2), effective_delay=0.01)
+    assert spy.sent == [], "the flush clock restarted at declare"
+    clock[0] += 0.25
+    logger.log_tick(0.1, q=np.zeros(2), effective_delay=0.01)
+    assert sorted(spy.sent) == ["delay/effective", "joint/0/q", "joint/1/q"]
+    assert len(spy.logged) == 3, "styles go out once"
