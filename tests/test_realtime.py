@@ -165,7 +165,12 @@ def test_up_tracks_like_lockstep_and_leaves_nothing_behind(tmp_path):
     assert np.mean(t_from == t_sample) > 0.95 and np.median(t_in - t_from) > 0
     ts = np.load(out / "timeseries.npz")
     assert len(ts["t"]) == 10000
-    assert np.isfinite(ts["q_hat_pid"][5:]).all() and np.isfinite(ts["tau_cmd"][5:]).all()
+    # The cloud's series start at its first tick, a few ms after the robot's clock on a quiet machine; a
+    # loaded one has delayed it past 5 ms (CI), so allow the watchdog's budget.  From then on no gap.
+    ticking = np.isfinite(ts["q_hat_pid"]).all(axis=1)
+    first = int(np.argmax(ticking))
+    assert ticking.any() and first < 300, f"the cloud's first tick came at row {first}"
+    assert ticking[first:].all() and np.isfinite(ts["tau_cmd"][first:]).all()
     for role in ("robot", "shim", "cloud"):
         assert (out / f"{role}.npz").exists() and not (out / f"{role}.rows").exists()
     assert {"/joint/joint1/q", "/torque/joint1/applied"} <= entities(out / "robot.rrd")
