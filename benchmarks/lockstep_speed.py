@@ -2,8 +2,11 @@
 
 Prints: wall time per simulated step of the whole lockstep loop on the default
 scenario, the same for bare mj_step on the same model and integrator, their
-ratio, and the real-time factor (targets: RTF >= 50, ratio <= 5); then the run
-time with and without writing the Rerun recording (target: recording adds <= 50 %).
+ratio, and the real-time factor (targets: RTF >= 50, ratio <= 5), for the engine
+the scenario runs with (`lockstep.engine: auto`: the compiled loop) and for the
+node code (`engine: python`); the one-time cost of the compiled loop's first run
+in a process; then the run time with and without writing the Rerun recording
+(target: recording adds <= 50 %).
 
     .venv/bin/python benchmarks/lockstep_speed.py [SCENARIO] [--repeat N]
 """
@@ -41,8 +44,18 @@ def main() -> None:
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     args = ap.parse_args()
     sc = scenario.load(args.scenario, args.overrides)
+    node_code = scenario.load(args.scenario, [*args.overrides, "lockstep.engine=python"])
     steps = int(round(sc.duration_s / sc.physics.dt))
-    loop, bare, plain, recorded = [], [], [], []
+    t0 = time.perf_counter()
+    engine = lockstep.choose_engine(sc)
+    if engine == "compiled":
+        from delaylab import compiled  # noqa: F401  (numba's import is part of the one-time cost)
+
+        build.make_plant(sc)  # the plant's import of mujoco is not
+        t0 = time.perf_counter()
+        lockstep.run(scenario.load(args.scenario, [*args.overrides, "duration_s=0.01"]))
+    first_call = time.perf_counter() - t0
+    loop, python_loop, bare, plain, recorded = [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeat):
             bare.append(bare_mj_step_us(sc, steps))
@@ -50,17 +63,23 @@ def main() -> None:
             r = lockstep.run(sc)
             plain.append(time.perf_counter() - t0)
             loop.append(r.metrics["wall_time_s"] / r.metrics["steps"] * 1e6)
+            py = lockstep.run(node_code)
+            python_loop.append(py.metrics["wall_time_s"] / py.metrics["steps"] * 1e6)
             t0 = time.perf_counter()
             r = lockstep.run(sc)
             lockstep.record(r, sc, save=Path(tmp) / f"r{i}.rrd")
             recorded.append(time.perf_counter() - t0)
             size = (Path(tmp) / f"r{i}.rrd").stat().st_size
-    lo, ba = min(loop), min(bare)
-    print(f"scenario {sc.name}: {steps} steps of {sc.physics.dt * 1e3:g} ms, best of {args.repeat}")
+    lo, ba, pl = min(loop), min(bare), min(python_loop)
+    print(f"scenario {sc.name}: {steps} steps of {sc.physics.dt * 1e3:g} ms, best of {args.repeat}, {engine} engine")
     print(f"  whole lockstep loop   {lo:8.2f} us/step")
     print(f"  bare mj_step          {ba:8.2f} us/step")
     print(f"  ratio loop/mj_step    {lo / ba:8.2f}   (target <= 5)")
     print(f"  real-time factor      {sc.physics.dt * 1e6 / lo:8.1f}   (target >= 50)")
+    print(f"  node code (engine: python) {pl:8.2f} us/step, ratio {pl / ba:.2f}, "
+          f"real-time factor {sc.physics.dt * 1e6 / pl:.1f}")
+    if engine == "compiled":
+        print(f"  first compiled run in this process: {first_call:.2f} s (numba compiles, or loads its cache)")
     p, rc = min(plain), min(recorded)
     print(f"  run without recording {p:8.2f} s")
     print(f"  run with recording    {rc:8.2f} s   (+{(rc / p - 1) * 100:.0f} %, target <= +50 %; {size / 1e6:.0f} MB .rrd)")

@@ -99,7 +99,8 @@ def summary(m: dict) -> str:
         bound = " and ".join(x for x in (e["min"] is not None and f">= {e['min']}", e["max"] is not None and f"<= {e['max']}") if x)
         lines.append(f"  expect {e['metric']} {bound}: {_fmt(e['value'])}  {'ok' if e['ok'] else 'FAILED'}")
     lines.append(f"  {m['steps']} steps, {m['sim_time_s']:.3f} s simulated in {m['wall_time_s']:.3f} s wall"
-                 f" (real-time factor {_fmt(m['real_time_factor'])})")
+                 f" (real-time factor {_fmt(m['real_time_factor'])}"
+                 + (f", {m['engine']} engine)" if "engine" in m else ")"))
     return "\n".join(lines)
 
 

@@ -69,16 +69,32 @@ def run(sc: Scenario) -> RunResult:
     Y_T = np.full(steps, np.nan)
     predictors = cloud.predictors
     # One (steps, 2n) block per predictor, filled from its [q_hat; qd_hat] state vector in one write.
-    XH = {p.name: np.full((steps, 2 * n), np.nan) for p in predictors}
+    XH3 = np.full((len(predictors), steps, 2 * n), np.nan)
+    XH = {p.name: XH3[i] for i, p in enumerate(predictors)}
     QH = {name: x[:, :n] for name, x in XH.items()}
     QDH = {name: x[:, n:] for name, x in XH.items()}
     rows = [(XH[p.name], p.x) for p in predictors]
     qpos, qvel = plant.q, plant.qd
 
+    engine = choose_engine(sc)
+    times = t.tolist()
+    initial = build.initial_predictions(sc, n) if sc.cloud.initialise == "scenario" else None
     wall0 = time.perf_counter()
-    for m in robot.start(0.0, q0, qd0):
-        meas.send(m, m.t_send)
-    cloud.start(0.0, build.initial_predictions(sc, n) if sc.cloud.initialise == "scenario" else None)
+    start = robot.start(0.0, q0, qd0)
+    cloud.start(0.0, initial)
+    fast = None
+    if engine == "compiled":
+        from delaylab import compiled
+
+        rows = {"Q": Q, "QD": QD, "QDES": QDES, "TAU_CMD": TAU_CMD, "TAU": TAU, "XH": XH3, "Y": Y, "Y_T": Y_T,
+                "HELD": np.full(steps, -1, dtype=np.int64)}
+        fast = compiled.Rollout(sc, plant, robot, cloud, times, every, rows)
+        # Numba's compilation (or its load from the cache) is a one-time cost of the process, not the loop's.
+        wall0 += fast.compile_s
+        fast.start_channels(meas)
+    else:
+        for m in start:
+            meas.send(m, m.t_send)
 
     counts = {name: [] for name in ("measurement", "command")}
     # The held measurement changes only when the cloud takes a new one: (first step, message) per change,
@@ -89,7 +105,6 @@ def run(sc: Scenario) -> RunResult:
     q_d = cloud.q_d
     cloud_tick, robot_tick = cloud.tick, robot.tick
     meas_send, meas_deliver, cmd_send, cmd_deliver = meas.send, meas.deliver, cmd.send, cmd.deliver
-    times = t.tolist()
     diverged_at = None
     k = 0
     # The loop allocates no reference cycles: the cyclic collector only costs time in it.
@@ -99,7 +114,9 @@ def run(sc: Scenario) -> RunResult:
         # Blocks of CHECK_EVERY + 1 steps, each followed by the divergence check on its rows.
         for lo in range(0, steps, CHECK_EVERY + 1):
             hi = min(lo + CHECK_EVERY + 1, steps)
-            for k, now in enumerate(times[lo:hi], lo):
+            if fast is not None:
+                k = fast.run_block(lo, hi, meas, cmd)
+            for k, now in enumerate(times[lo:hi] if fast is None else (), lo):
                 if k % every == 0:
                     for c in cloud_tick(now, meas_deliver(now)):
                         cmd_send(c, now)
@@ -121,9 +138,13 @@ def run(sc: Scenario) -> RunResult:
             diverged_at = _check(t, Q, QD, QH, QDH, cloud, lo, hi, limit)
             if diverged_at is not None:
                 break
+            if fast is not None:
+                fast.sync_active()
     finally:
         if gc_was_enabled:
             gc.enable()
+    if fast is not None:
+        fast.finish(k + 1)
     for (k0, msg), (k1, _) in zip(held_from, [*held_from[1:], (k + 1, None)]):
         Y[k0:k1] = msg.q
         Y_T[k0:k1] = msg.t_sample
@@ -154,7 +175,23 @@ def run(sc: Scenario) -> RunResult:
     }
     metrics = compute_metrics(sc, ts, counters, in_loop=cloud.predictor.name, shadows=[p.name for p in cloud.shadows],
                               retired=cloud.retired, diverged_at=diverged_at, wall_time_s=wall, steps=end)
+    metrics["engine"] = engine
     return RunResult(metrics, ts, plant, cloud)
+
+
+def choose_engine(sc: Scenario) -> str:
+    """``lockstep.engine`` resolved: auto is compiled where delaylab.compiled supports the scenario, else python."""
+    engine = sc.lockstep.engine
+    if engine == "python":
+        return engine
+    from delaylab import compiled
+
+    why = compiled.unsupported(sc)
+    if why is None:
+        return "compiled"
+    if engine == "compiled":
+        raise ScenarioError(f"lockstep.engine: compiled cannot run this scenario: {why}; use auto or python")
+    return "python"
 
 
 def _exceeds(block: np.ndarray, limit: float) -> int | None:

@@ -170,6 +170,14 @@ class Controller(_Strict):
     _kd = field_validator("Kd")(_gain(True))
 
 
+class Lockstep(_Strict):
+    # How `delaylab run` executes the loop.  python: the node code itself (RobotNode.tick, CloudNode.tick), the
+    # reference.  compiled: the same arithmetic compiled with numba (delaylab/compiled.py), several times faster,
+    # equal to the node code to 1e-9 (tested); it does not support model-based f or the feedforward controller.
+    # auto: compiled where it supports the scenario, else python.  metrics.json's `engine` says which ran.
+    engine: Literal["auto", "python", "compiled"] = "auto"
+
+
 class Cloud(_Strict):
     rate_hz: PosFloat = 1000.0  # cloud tick rate: predictor correction and controller update [Hz]
     receiver: Literal["freshest", "arrival"] = "freshest"  # which delivered measurement the cloud holds
@@ -246,6 +254,7 @@ class Scenario(_Strict):
     controller: Controller = Controller()  # eq. (56)
     metrics: MetricsSpec = MetricsSpec()  # how errors are summarised
     expectations: dict[str, Bound] = {}  # metric path -> bound; a run that misses one exits 1
+    lockstep: Lockstep = Lockstep()  # how the lockstep runner (delaylab run) executes the loop
     realtime: RealtimeSpec = RealtimeSpec()  # real-time runs (delaylab up and its processes): transport, pacing, timeouts
     # several robots, each its own namespace, seed and delay process, served by one cloud (and one shim) process;
     # empty: the one robot of `robot`.  Every entry starts from this scenario and applies its own `set`.

@@ -116,6 +116,24 @@ class Plant:
                 qfrc[i] = minus_sine * math.sin(q)
         mujoco.mj_step(self.model, self.data)
 
+    def step_entry(self) -> tuple[int, int, int]:
+        """Addresses of MuJoCo's C ``mj_step`` and of this plant's mjModel and mjData.
+
+        For a compiled loop (delaylab.compiled) that steps this same model and data with no Python call
+        per step; it applies the environment force itself, as ``step`` does.  RuntimeError where the
+        MuJoCo library or the addresses cannot be found (a binding without ``_address``).
+        """
+        import ctypes
+        import glob
+        import os
+
+        found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.*")))
+        if not found or not hasattr(self.model, "_address"):
+            raise RuntimeError(f"mujoco {mujoco.__version__}: no libmujoco beside the binding, or no _address")
+        # The binding links this same library, so dlopen hands back the copy it already loaded.
+        fn = ctypes.cast(ctypes.CDLL(found[0]).mj_step, ctypes.c_void_p).value
+        return int(fn), int(self.model._address), int(self.data._address)
+
     def inertia(self, q) -> np.ndarray:
         """MuJoCo's M(q) (mj_fullM), evaluated on a scratch copy."""
         s = self._scratch

@@ -1,0 +1,126 @@
+"""The compiled lockstep loop (delaylab/compiled.py) against its slow, obvious reference: the node code.
+
+MuJoCo's rollout_test.py pattern: every series of a compiled run must equal the
+node-code run of the same scenario (to 1e-9: BLAS's summation order is not
+ported; on the machines measured they are bit-identical), and every counter and
+discrete outcome (deliveries, stale and duplicate measurements, watchdog
+entries, divergence time, retired shadows) exactly.
+"""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from delaylab import lockstep, scenario
+from delaylab.scenario import ScenarioError
+
+pytest.importorskip("numba")
+
+SHORT = ["duration_s=6", "metrics.transient_s=3"]
+
+# Each exercises a path of the port: the channels' orderings and impairments, the watchdog, the receiver's
+# policies and duplicate detection, cloud and publish rates, initialisation, every predictor kind, the
+# history's trimming and stale lookups, diverging runs and retired shadows, other trajectories.
+VARIANTS = {
+    "paper": [],
+    "fifo_diverges": ["network.measurement.ordering=fifo"],
+    "wifi_both_ways": ["network.measurement.preset=wifi", "network.command.preset=wifi"],
+    "loss_and_duplicates": ["network.measurement.duplicate=0.3", "network.measurement.loss={kind: bernoulli, p: 0.2}"],
+    "command_delay_duplicates": ["network.command.delay={kind: uniform, low: 0.0, high: 0.2}",
+                                 "network.command.duplicate=0.2"],
+    "watchdog_damping": ["network.command.delay={kind: constant, value: 0.15}", "robot.watchdog.timeout_s=0.1",
+                         "robot.watchdog.action=damping", "robot.watchdog.damping=0.5"],
+    "arrival_receiver": ["cloud.receiver=arrival"],
+    "first_measurement": ["cloud.initialise=first_measurement",
+                          "network.measurement.delay={kind: constant, value: 0.05}"],
+    "slower_cloud_and_publisher": ["robot.publish_every=3", "cloud.rate_hz=500"],
+    "high_gain_in_loop": ["predictor={kind: high_gain, name: hg, K_prime: 3.0, injection: position, f: model_free}"],
+    "shadows_retired": ["shadows=[{kind: high_gain, name: hg200, K_prime: 200.0}, {kind: delayed_output, name: raw},"
+                        " {kind: pid, name: pid2, Ka: 10, Kb: 1, K0: 0.2, alpha: 2, beta: 3}]"],
+    "held_delay_diverges": ["network.measurement.delay={kind: held, low: 0, high: 0.5, period_s: 0.5}"],
+    "random_walk_step": ["network.measurement.delay={kind: random_walk}",
+                         "trajectory={kind: step, initial: [0, 0], final: [0.3, -0.2], t_step: 1.0, rise_s: 0.5}"],
+    "history_trimmed": ["predictor.history_s=0.6", "duration_s=12"],
+    "history_too_short": ["predictor.history_s=0.2", "shadows.0.history_s=0.02", "duration_s=10"],
+    "multisine_torque_limits": ["trajectory={kind: multisine, components: [{amplitude: [1.5, 1.0], omega: 3.0},"
+                                " {amplitude: [0.3, 0.2], omega: 7.0}]}", "controller.Kc=40", "controller.Kd=40"],
+}
+
+
+def both(paper_yaml, sets):
+    runs = {e: lockstep.run(scenario.load(paper_yaml, [*SHORT, *sets, f"lockstep.engine={e}"]))
+            for e in ("python", "compiled")}
+    return runs["python"], runs["compiled"]
+
+
+def same_metric(a, b, path):
+    """Floats to 1e-9, everything else (counts, verdicts, times of events, None) exactly, through dicts and lists."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            same_metric(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            same_metric(x, y, f"{path}.{i}")
+    elif isinstance(a, float):
+        assert b == pytest.approx(a, rel=1e-9, abs=1e-12, nan_ok=True), path
+    else:
+        assert b == a, path
+
+
+@pytest.mark.parametrize("name", VARIANTS)
+def test_compiled_loop_equals_the_node_code(paper_yaml, name):
+    ref, fast = both(paper_yaml, VARIANTS[name])
+    assert (ref.metrics["engine"], fast.metrics["engine"]) == ("python", "compiled")
+    assert ref.timeseries.keys() == fast.timeseries.keys()
+    for key, a in ref.timeseries.items():
+        b = fast.timeseries[key]
+        assert a.shape == b.shape, key
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=key)
+        np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12, err_msg=key)
+    skip = {"engine", "wall_time_s", "real_time_factor"}
+    assert ref.metrics.keys() == fast.metrics.keys()
+    for key in ref.metrics.keys() - skip:
+        same_metric(ref.metrics[key], fast.metrics[key], key)
+    # The node objects hold the run's final state in both engines.
+    assert fast.cloud.receiver.counters() == ref.cloud.receiver.counters()
+    for p, q in zip(ref.cloud.predictors, fast.cloud.predictors):
+        assert q.stale_measurements == p.stale_measurements
+        np.testing.assert_allclose(q.x, p.x, rtol=1e-9, atol=1e-12)
+
+
+def test_the_variants_reach_the_paths_they_name(paper_yaml):
+    """The table above is only worth its names if the runs take those paths (on the node code)."""
+    def m(name):
+        return both(paper_yaml, VARIANTS[name])[0].metrics
+
+    assert m("paper")["verdict"] == "ok"
+    assert m("fifo_diverges")["verdict"] == "diverged"
+    assert m("held_delay_diverges")["verdict"] == "diverged"
+    loss = m("loss_and_duplicates")
+    assert loss["channels"]["measurement"]["lost"] > 0 and loss["receiver"]["duplicate"] > 0
+    assert m("watchdog_damping")["robot"]["watchdog_entries"] > 0
+    assert m("shadows_retired")["shadow"]["hg200"]["diverged_at_s"] is not None
+    assert m("command_delay_duplicates")["robot"]["stale_commands"] > 0
+    short = both(paper_yaml, VARIANTS["history_too_short"])[0]
+    assert short.cloud.shadows[0].stale_measurements > 0
+
+
+def test_engine_choice_and_refusal(paper_yaml):
+    based = ["predictor.f=model_based"]
+    assert lockstep.run(scenario.load(paper_yaml, [*SHORT, *based])).metrics["engine"] == "python"
+    assert lockstep.run(scenario.load(paper_yaml, [*SHORT, "controller.feedforward=true"])).metrics["engine"] == "python"
+    with pytest.raises(ScenarioError, match="lockstep.engine: compiled cannot run this scenario: predictor 'pid' has f: model_based"):
+        lockstep.run(scenario.load(paper_yaml, [*SHORT, *based, "lockstep.engine=compiled"]))
+    with pytest.raises(ScenarioError, match="lockstep.engine"):
+        scenario.load(paper_yaml, ["lockstep.engine=fast"])
+
+
+def test_cli_refuses_an_unsupported_compiled_run_with_exit_2(paper_yaml, tmp_path):
+    res = subprocess.run([sys.executable, "-m", "delaylab", "run", str(paper_yaml), "--out", str(tmp_path),
+                          "--set", "duration_s=1", "--set", "controller.feedforward=true",
+                          "--set", "lockstep.engine=compiled"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "controller.feedforward is on" in res.stderr
