@@ -20,9 +20,10 @@ tick ahead of the run.
 The two engines agree to about 1e-12 (tests/test_compiled.py requires 1e-9 on
 every series and equal counters) but are not bit-identical: numpy's matrix
 products go through BLAS, whose summation order and fused multiply-adds this
-port does not reproduce.  Not ported (``engine: auto`` runs the node code
-instead, ``engine: compiled`` refuses): model-based f and the feedforward
-controller.
+port does not reproduce (nor LAPACK's, for the model-based f).  The cloud's
+model is ported for the one model there is, the paper's 2-link arm
+(``cloud_node.model.TwoLinkArm``); without numba, ``engine: auto`` runs the node
+code and ``engine: compiled`` refuses.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import time
 
 import numpy as np
 
+from cloud_node.model import TwoLinkArm
 from cloud_node.predictors import DelayedOutput, HighGainPredictor, PidPredictor
 
 try:
@@ -48,7 +50,7 @@ PID, HIGH_GAIN_FULL, HIGH_GAIN_POSITION, DELAYED = 0, 1, 2, 3
 # Float state per predictor (pf columns).
 T, STEP_H, STEP_TOL, S_LAST, IDT, HORIZON, ALPHA, BETA = range(8)
 # Int state per predictor (pi columns).
-KIND, ACTIVE, HAS_S_LAST, STALE, H_LEN, H_CAP, HC_LEN = range(7)
+KIND, ACTIVE, HAS_S_LAST, STALE, H_LEN, H_CAP, HC_LEN, MODEL_BASED = range(8)
 # Per-joint vectors per predictor (pv rows).
 K, K0, KP, KP2, E1_LAST, INTEGRAL, PI, EPHI, EPHI_F, ETA, PHI, Y_LAST = range(12)
 # Robot ints and floats.
@@ -62,12 +64,16 @@ def unsupported(sc) -> str | None:
     """Why the compiled loop cannot run this scenario, or None."""
     if NUMBA_MISSING:
         return NUMBA_MISSING
-    for spec in [sc.predictor, *sc.shadows]:
-        if getattr(spec, "f", "model_free") == "model_based":
-            return f"predictor {spec.name!r} has f: model_based (the compiled loop ports the model-free predictors only)"
-    if sc.controller.feedforward:
-        return "controller.feedforward is on (the compiled loop ports the plain controller (56) only)"
+    uses_model = sc.controller.feedforward or any(getattr(s, "f", "") == "model_based" for s in [sc.predictor, *sc.shadows])
+    if uses_model and sc.cloud.model != "two_link_arm":
+        return f"cloud.model: {sc.cloud.model} has no port in the compiled loop (it has two_link_arm)"
     return None
+
+
+def _model_parameters(model) -> np.ndarray:
+    if not isinstance(model, TwoLinkArm):
+        raise TypeError(f"the compiled loop has no port of the model {type(model).__name__}")
+    return np.array([model.m1, model.m2, model.l1, model.l2])
 
 
 if NUMBA_MISSING is None:
@@ -89,6 +95,43 @@ if NUMBA_MISSING is None:
     @njit(cache=True)
     def _sign(v):
         return 1.0 if v > 0.0 else -1.0 if v < 0.0 else v
+
+    @njit(cache=True)
+    def _arm_inertia(mp, q1):
+        """TwoLinkArm.inertia: (m11, m12, m22) of M(q)."""
+        m1, m2, l1, l2 = mp[0], mp[1], mp[2], mp[3]
+        c2 = math.cos(q1)
+        m11 = (2 * l1 * c2 + l2) * l2 * m2 + l1**2 * (m1 + m2)
+        m12 = l2**2 * m2 + l1 * l2 * m2 * c2
+        return m11, m12, l2**2 * m2
+
+    @njit(cache=True)
+    def _arm_coriolis_times(mp, q1, qd0, qd1, v0, v1):
+        """TwoLinkArm.coriolis(q, qd) @ v."""
+        h = mp[2] * mp[3] * mp[1] * math.sin(q1)
+        return -h * qd1 * v0 + -h * (qd0 + qd1) * v1, h * qd0 * v0 + 0.0 * v1
+
+    @njit(cache=True)
+    def _arm_forward_dynamics(mp, x, p, u):
+        """TwoLinkArm.forward_dynamics: M^-1 (u - C x2), eq. (5), by LU with partial pivoting (LAPACK's dgesv)."""
+        m11, m12, m22 = _arm_inertia(mp, x[p, 1])
+        cv0, cv1 = _arm_coriolis_times(mp, x[p, 1], x[p, 2], x[p, 3], x[p, 2], x[p, 3])
+        b1, b2 = u[0] - cv0, u[1] - cv1
+        a11, a12, a21, a22 = m11, m12, m12, m22
+        if abs(a21) > abs(a11):
+            a11, a12, a21, a22 = a21, a22, a11, a12
+            b1, b2 = b2, b1
+        el = a21 * (1.0 / a11)
+        x2 = (b2 - el * b1) / (a22 - el * a12)
+        return (b1 - a12 * x2) / a11, x2
+
+    @njit(cache=True)
+    def _arm_inverse_dynamics(mp, d, out):
+        """out += TwoLinkArm.inverse_dynamics(q_d, qd_d, qdd_d) = M(q_d) qdd_d + C(q_d, qd_d) qd_d, for d = [q_d; qd_d; qdd_d]."""
+        m11, m12, m22 = _arm_inertia(mp, d[1])
+        cv0, cv1 = _arm_coriolis_times(mp, d[1], d[2], d[3], d[2], d[3])
+        out[0] += (m11 * d[4] + m12 * d[5]) + cv0
+        out[1] += (m12 * d[4] + m22 * d[5]) + cv1
 
     @njit(cache=True)
     def _new_row(p, t, pf, pi, h_t, h_x, hc_t, hc):
@@ -175,11 +218,27 @@ if NUMBA_MISSING is None:
         pf[p, STEP_TOL] = 1e-10 * h
 
     @njit(cache=True)
-    def _advance(p, now, n, pf, pi, x, c, A, h_t, h_x, hc_t, hc, tmp):
-        """_IntegratingPredictor.advance_to, model-free (the torque does not enter)."""
+    def _advance(p, now, u, n, pf, pi, x, c, A, h_t, h_x, hc_t, hc, tmp, mp):
+        """_IntegratingPredictor.advance_to: the torque u enters only a model-based f."""
         if pi[p, KIND] == DELAYED:
             return
         span = now - pf[p, T]
+        if pi[p, MODEL_BASED] != 0:
+            if span <= 0.0:
+                return
+            idt = pf[p, IDT]
+            steps = 1 if span <= idt * (1 + 1e-9) else int(math.ceil(span / idt - 1e-9))
+            h = span / steps
+            for _ in range(steps):
+                a0, a1 = _arm_forward_dynamics(mp, x, p, u)
+                x[p, 2] += (a0 + c[p, 2]) * h
+                x[p, 3] += (a1 + c[p, 3]) * h
+                x[p, 0] += (x[p, 2] + c[p, 0]) * h
+                x[p, 1] += (x[p, 3] + c[p, 1]) * h
+            pf[p, T] = now
+            row = _new_row(p, now, pf, pi, h_t, h_x, hc_t, hc)
+            h_x[p, row, :] = x[p]
+            return
         if abs(span - pf[p, STEP_H]) <= pf[p, STEP_TOL]:
             row = _new_row(p, now, pf, pi, h_t, h_x, hc_t, hc)
             _apply_step(p, A, x, tmp)
@@ -306,7 +365,7 @@ if NUMBA_MISSING is None:
     @njit(cache=True)
     def run_block(lo, hi, times, every, publish_every, dt, m_ptr, m_idx, c_ptr, c_idx,
                   step_fn, model_addr, data_addr, qpos, qvel, ctrl, qfrc, tau_low, tau_high, ri, rf,
-                  meas_t, meas_q, cmd_t, cmd_tau, ci, u, des, G, seen, ring,
+                  meas_t, meas_q, cmd_t, cmd_tau, ci, u, des, G, feedforward, mp, seen, ring,
                   pf, pi, pv, x, c, A, h_t, h_x, hc_t, hc,
                   Q, QD, QDES, TAU_CMD, TAU, XH, HELD):
         """Steps lo..hi-1 of the lockstep loop (lockstep.run's inner loop, node code inlined)."""
@@ -326,7 +385,7 @@ if NUMBA_MISSING is None:
                 # CloudNode.tick
                 for p in range(P):
                     if pi[p, ACTIVE] != 0:
-                        _advance(p, now, n, pf, pi, x, c, A, h_t, h_x, hc_t, hc, tmp)
+                        _advance(p, now, u, n, pf, pi, x, c, A, h_t, h_x, hc_t, hc, tmp, mp)
                 new = -1
                 held = ci[C_HELD]
                 for r in range(m_ptr[b], m_ptr[b + 1]):
@@ -361,7 +420,7 @@ if NUMBA_MISSING is None:
                     if ci[C_AWAITING] != 0:
                         for p in range(P):
                             _reset(p, t_s, y, zero, n, pf, pi, pv, x, c, h_t, hc_t, hc, h_x)
-                            _advance(p, now, n, pf, pi, x, c, A, h_t, h_x, hc_t, hc, tmp)
+                            _advance(p, now, zero, n, pf, pi, x, c, A, h_t, h_x, hc_t, hc, tmp, mp)
                         ci[C_AWAITING] = 0
                     for p in range(P):
                         if pi[p, ACTIVE] != 0:
@@ -376,6 +435,8 @@ if NUMBA_MISSING is None:
                         for i in range(2 * n):
                             acc += G[j, i] * e[i]
                         u[j] = acc
+                    if feedforward:
+                        _arm_inverse_dynamics(mp, d, u)
                 cmd_t[ci[C_SEQ]] = now
                 cmd_tau[ci[C_SEQ]] = u
                 QDES[k] = d[:n]
@@ -472,6 +533,11 @@ class Rollout:
         self.ci = np.array([cloud.awaiting_first, cloud.seq, -1, 0, 0, 0, 0, 0, rec.freshest], dtype=np.int64)
         self.u = np.array(cloud.u, dtype=float)
         self.G = np.ascontiguousarray(cloud.controller._gain)
+        models = [cloud.controller.model, *(getattr(p, "model", None) for p in cloud.predictors)]
+        models = [m for m in models if m is not None]
+        # The cloud has one model (cloud.model); the kernel takes its parameters.
+        self.mp = _model_parameters(models[0]) if models else np.zeros(4)
+        self.feedforward = cloud.controller.model is not None
         self.seen = np.zeros(n_meas, dtype=np.int8)
         self.ring = np.full(rec.SEEN, -1, dtype=np.int64)
         # The desired [q_d; qd_d; qdd_d] at every cloud tick, from the node's own trajectory.
@@ -491,7 +557,7 @@ class Rollout:
                 need = 4 * (int(math.ceil(p.history.horizon_s / per_tick)) + 4)
                 cap = max(cap, len(p.history._rows), need)
         self.pf = np.zeros((P, 8))
-        self.pi = np.zeros((P, 7), dtype=np.int64)
+        self.pi = np.zeros((P, 8), dtype=np.int64)
         self.pv = np.zeros((P, 12, n))
         self.x = np.zeros((P, 2 * n))
         self.c = np.zeros((P, 2 * n))
@@ -510,7 +576,9 @@ class Rollout:
                 self.pi[i, HAS_S_LAST] = p.s_last is not None
                 continue
             if p.model is not None:
-                raise TypeError(f"predictor {p.name!r} is model-based: the compiled loop ports model-free f only")
+                if not np.array_equal(_model_parameters(p.model), self.mp):
+                    raise TypeError(f"predictor {p.name!r} has a model unlike the cloud's other one")
+                self.pi[i, MODEL_BASED] = 1
             h = p.history
             self.pf[i, [T, STEP_H, STEP_TOL, IDT, HORIZON]] = [p.t, p._step_h, p._step_tol, p.integration_dt, h.horizon_s]
             self.A[i] = p._step
@@ -584,7 +652,7 @@ class Rollout:
         fn, model, data = self.step_entry
         run_block(lo, hi, self._times, self.every, self.publish_every, self.dt, *sched,
                   fn, model, data, pl._qpos, pl._qvel, pl._ctrl, pl._qfrc, pl.tau_low, pl.tau_high, d.ri, d.rf,
-                  d.meas_t, d.meas_q, d.cmd_t, d.cmd_tau, d.ci, d.u, d.des, d.G, d.seen, d.ring,
+                  d.meas_t, d.meas_q, d.cmd_t, d.cmd_tau, d.ci, d.u, d.des, d.G, d.feedforward, d.mp, d.seen, d.ring,
                   d.pf, d.pi, d.pv, d.x, d.c, d.A, d.h_t, d.h_x, d.hc_t, d.hc,
                   r["Q"], r["QD"], r["QDES"], r["TAU_CMD"], r["TAU"], r["XH"], r["HELD"])
         return hi - 1

@@ -172,9 +172,9 @@ class Controller(_Strict):
 
 class Lockstep(_Strict):
     # How `delaylab run` executes the loop.  python: the node code itself (RobotNode.tick, CloudNode.tick), the
-    # reference.  compiled: the same arithmetic compiled with numba (delaylab/compiled.py), several times faster,
-    # equal to the node code to 1e-9 (tested); it does not support model-based f or the feedforward controller.
-    # auto: compiled where it supports the scenario, else python.  metrics.json's `engine` says which ran.
+    # reference.  compiled: the same arithmetic compiled with numba (delaylab/compiled.py), about 3x faster,
+    # equal to the node code to 1e-9 (tested).  auto: compiled where numba imports, else python.
+    # metrics.json's `engine` says which ran.
     engine: Literal["auto", "python", "compiled"] = "auto"
 
 

@@ -7,6 +7,7 @@ discrete outcome (deliveries, stale and duplicate measurements, watchdog
 entries, divergence time, retired shadows) exactly.
 """
 
+import json
 import subprocess
 import sys
 
@@ -44,6 +45,9 @@ VARIANTS = {
                          "trajectory={kind: step, initial: [0, 0], final: [0.3, -0.2], t_step: 1.0, rise_s: 0.5}"],
     "history_trimmed": ["predictor.history_s=0.6", "duration_s=12"],
     "history_too_short": ["predictor.history_s=0.2", "shadows.0.history_s=0.02", "duration_s=10"],
+    "model_based": ["predictor.f=model_based", "shadows.0.f=model_based", "controller.feedforward=true"],
+    "model_based_first_measurement": ["predictor.f=model_based", "cloud.initialise=first_measurement",
+                                      "cloud.rate_hz=250", "predictor.integration_dt=0.0015"],
     "multisine_torque_limits": ["trajectory={kind: multisine, components: [{amplitude: [1.5, 1.0], omega: 3.0},"
                                 " {amplitude: [0.3, 0.2], omega: 7.0}]}", "controller.Kc=40", "controller.Kd=40"],
 }
@@ -109,18 +113,24 @@ def test_the_variants_reach_the_paths_they_name(paper_yaml):
     assert short.cloud.shadows[0].stale_measurements > 0
 
 
-def test_engine_choice_and_refusal(paper_yaml):
-    based = ["predictor.f=model_based"]
-    assert lockstep.run(scenario.load(paper_yaml, [*SHORT, *based])).metrics["engine"] == "python"
-    assert lockstep.run(scenario.load(paper_yaml, [*SHORT, "controller.feedforward=true"])).metrics["engine"] == "python"
-    with pytest.raises(ScenarioError, match="lockstep.engine: compiled cannot run this scenario: predictor 'pid' has f: model_based"):
-        lockstep.run(scenario.load(paper_yaml, [*SHORT, *based, "lockstep.engine=compiled"]))
+def test_engine_choice_and_refusal(paper_yaml, monkeypatch):
+    from delaylab import compiled
+
+    assert lockstep.choose_engine(scenario.load(paper_yaml)) == "compiled"
+    assert lockstep.choose_engine(scenario.load(paper_yaml, ["lockstep.engine=python"])) == "python"
+    # Without numba, auto falls back to the node code and compiled refuses, naming the field.
+    monkeypatch.setattr(compiled, "NUMBA_MISSING", "numba does not import (test)")
+    assert lockstep.choose_engine(scenario.load(paper_yaml)) == "python"
+    with pytest.raises(ScenarioError, match="lockstep.engine: compiled cannot run this scenario: numba does not import"):
+        lockstep.run(scenario.load(paper_yaml, [*SHORT, "lockstep.engine=compiled"]))
     with pytest.raises(ScenarioError, match="lockstep.engine"):
         scenario.load(paper_yaml, ["lockstep.engine=fast"])
 
 
-def test_cli_refuses_an_unsupported_compiled_run_with_exit_2(paper_yaml, tmp_path):
+def test_cli_says_which_engine_ran(paper_yaml, tmp_path):
     res = subprocess.run([sys.executable, "-m", "delaylab", "run", str(paper_yaml), "--out", str(tmp_path),
-                          "--set", "duration_s=1", "--set", "controller.feedforward=true",
-                          "--set", "lockstep.engine=compiled"], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2 and "controller.feedforward is on" in res.stderr
+                          "--set", "duration_s=1", "--set", "metrics.transient_s=0.5"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "compiled engine)" in res.stdout
+    assert json.loads((tmp_path / "metrics.json").read_text())["engine"] == "compiled"
