@@ -3,10 +3,12 @@
 MuJoCo's ``rollout`` is the model: a compiled path for what a Python loop of
 ``mj_step`` does, tested against that slow, obvious loop.  Here the slow loop is
 the node code (``lockstep.engine: python``): ``RobotNode.tick`` and
-``CloudNode.tick`` with the model-free predictors (11)-(17) and (85), the
-receiver and the controller (56).  This module ports their per-step arithmetic
-to one numba function that runs a block of steps, calling MuJoCo's C
-``mj_step`` on the plant's own model and data, with no Python in between.
+``CloudNode.tick`` with every predictor (11)-(17), (85) and the delayed-output
+baseline, model-free or model-based (eq. 5, the paper's 2-link arm, the one
+model ``cloud.model`` offers), the receiver and the controller (56) with its
+feedforward (Remark 4).  This module ports their per-step arithmetic to one
+numba function that runs a block of steps, calling MuJoCo's C ``mj_step`` on
+the plant's own model and data, with no Python in between.
 
 What stays Python, and is the very same code in both engines: building the
 objects, the robot's and the cloud's ``start``, the channels, the trajectory,
@@ -17,13 +19,16 @@ sequence of sends and deliveries, and the kernel reads which messages arrive at
 which step.  The trajectory is evaluated by the real trajectory at each cloud
 tick ahead of the run.
 
-The two engines agree to about 1e-12 (tests/test_compiled.py requires 1e-9 on
-every series and equal counters) but are not bit-identical: numpy's matrix
-products go through BLAS, whose summation order and fused multiply-adds this
-port does not reproduce (nor LAPACK's, for the model-based f).  The cloud's
-model is ported for the one model there is, the paper's 2-link arm
-(``cloud_node.model.TwoLinkArm``); without numba, ``engine: auto`` runs the node
-code and ``engine: compiled`` refuses.
+How close the two engines are.  With 2 joints (the paper's arm) they are
+bit-identical on the machines measured (x86-64, numpy's OpenBLAS): the port
+sums as OpenBLAS does there, and solves M^-1 with OpenBLAS's operations.  With
+more joints numpy's matrix products sum in an order of BLAS's own and the
+series differ by rounding (1e-14 over a stable run of scenarios/chain7.yaml);
+a run that amplifies rounding (one diverging, or chaotic) amplifies that
+difference with it, as it would between two builds of numpy.
+tests/test_compiled.py requires 1e-9 on every series and equal counters, on
+stable and diverging scenarios of both sizes.  Without numba, ``engine: auto``
+runs the node code and ``engine: compiled`` refuses.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ import time
 import numpy as np
 
 from cloud_node.model import TwoLinkArm
+from delaylab.messages import JointState
 from cloud_node.predictors import DelayedOutput, HighGainPredictor, PidPredictor
 
 try:
@@ -52,7 +58,7 @@ T, STEP_H, STEP_TOL, S_LAST, IDT, HORIZON, ALPHA, BETA = range(8)
 # Int state per predictor (pi columns).
 KIND, ACTIVE, HAS_S_LAST, STALE, H_LEN, H_CAP, HC_LEN, MODEL_BASED = range(8)
 # Per-joint vectors per predictor (pv rows).
-K, K0, KP, KP2, E1_LAST, INTEGRAL, PI, EPHI, EPHI_F, ETA, PHI, Y_LAST = range(12)
+K, K0, KP, KP2, E1_LAST, INTEGRAL, SGN_INTEGRAL, EPHI, EPHI_F, ETA, PHI, Y_LAST = range(12)
 # Robot ints and floats.
 R_CMD_SEQ, R_SAFE, R_SAFE_ENTRIES, R_SAFE_STEPS, R_DROPPED, R_STALE, R_STEPS, R_SEQ = range(8)
 R_LAST_CMD, R_TIMEOUT, R_DAMPING, R_SINE, R_INSIDE_LOW, R_INSIDE_HIGH = range(6)
@@ -62,12 +68,8 @@ C_AWAITING, C_SEQ, C_HELD, C_N_SEEN, C_ACCEPTED, C_STALE, C_DUPLICATE, C_REJECTE
 
 def unsupported(sc) -> str | None:
     """Why the compiled loop cannot run this scenario, or None."""
-    if NUMBA_MISSING:
-        return NUMBA_MISSING
-    uses_model = sc.controller.feedforward or any(getattr(s, "f", "") == "model_based" for s in [sc.predictor, *sc.shadows])
-    if uses_model and sc.cloud.model != "two_link_arm":
-        return f"cloud.model: {sc.cloud.model} has no port in the compiled loop (it has two_link_arm)"
-    return None
+    # Every predictor, controller and model the scenario schema offers is ported; only numba can be missing.
+    return NUMBA_MISSING
 
 
 def _model_parameters(model) -> np.ndarray:
@@ -92,6 +94,16 @@ if NUMBA_MISSING is None:
 
         return sig, codegen
 
+    @intrinsic
+    def _fma(typingctx, a, b, c):
+        """a * b + c rounded once (llvm.fma; Python 3.11's math has no fma)."""
+        sig = types.float64(types.float64, types.float64, types.float64)
+
+        def codegen(context, builder, signature, args):
+            return builder.fma(*args)
+
+        return sig, codegen
+
     @njit(cache=True)
     def _sign(v):
         return 1.0 if v > 0.0 else -1.0 if v < 0.0 else v
@@ -106,10 +118,15 @@ if NUMBA_MISSING is None:
         return m11, m12, l2**2 * m2
 
     @njit(cache=True)
+    def _matvec2(a11, a12, a21, a22, v0, v1):
+        """[[a11, a12], [a21, a22]] @ v as numpy's matmul computes it here (OpenBLAS: fma(a11, v0, a12 v1))."""
+        return _fma(a11, v0, a12 * v1), _fma(a21, v0, a22 * v1)
+
+    @njit(cache=True)
     def _arm_coriolis_times(mp, q1, qd0, qd1, v0, v1):
         """TwoLinkArm.coriolis(q, qd) @ v."""
         h = mp[2] * mp[3] * mp[1] * math.sin(q1)
-        return -h * qd1 * v0 + -h * (qd0 + qd1) * v1, h * qd0 * v0 + 0.0 * v1
+        return _matvec2(-h * qd1, -h * (qd0 + qd1), h * qd0, 0.0, v0, v1)
 
     @njit(cache=True)
     def _arm_forward_dynamics(mp, x, p, u):
@@ -121,17 +138,20 @@ if NUMBA_MISSING is None:
         if abs(a21) > abs(a11):
             a11, a12, a21, a22 = a21, a22, a11, a12
             b1, b2 = b2, b1
+        # The operations of OpenBLAS's dgetrf/dgetrs as numpy's wheels run them on x86-64 (a reciprocal pivot,
+        # fused multiply-adds in the substitutions): bit-identical to np.linalg.solve on the machines measured.
         el = a21 * (1.0 / a11)
-        x2 = (b2 - el * b1) / (a22 - el * a12)
-        return (b1 - a12 * x2) / a11, x2
+        x2 = _fma(-el, b1, b2) / (a22 - el * a12)
+        return _fma(-a12, x2, b1) / a11, x2
 
     @njit(cache=True)
     def _arm_inverse_dynamics(mp, d, out):
         """out += TwoLinkArm.inverse_dynamics(q_d, qd_d, qdd_d) = M(q_d) qdd_d + C(q_d, qd_d) qd_d, for d = [q_d; qd_d; qdd_d]."""
         m11, m12, m22 = _arm_inertia(mp, d[1])
+        mv0, mv1 = _matvec2(m11, m12, m12, m22, d[4], d[5])
         cv0, cv1 = _arm_coriolis_times(mp, d[1], d[2], d[3], d[2], d[3])
-        out[0] += (m11 * d[4] + m12 * d[5]) + cv0
-        out[1] += (m12 * d[4] + m22 * d[5]) + cv1
+        out[0] += mv0 + cv0
+        out[1] += mv1 + cv1
 
     @njit(cache=True)
     def _new_row(p, t, pf, pi, h_t, h_x, hc_t, hc):
@@ -140,9 +160,7 @@ if NUMBA_MISSING is None:
         if L == pi[p, H_CAP]:
             keep_from = np.searchsorted(h_t[p, :L], t - pf[p, HORIZON], side="right") - 1
             if keep_from < L // 2:
-                pi[p, H_CAP] *= 2
-                if pi[p, H_CAP] > h_t.shape[1]:
-                    raise ValueError("prediction history outgrew the compiled loop's buffer")
+                pi[p, H_CAP] *= 2  # the node code's capacity, which decides when it trims; the buffer is fixed
             else:
                 n_keep = L - keep_from
                 for i in range(n_keep):
@@ -156,6 +174,8 @@ if NUMBA_MISSING is None:
                         hc_t[p, i] = hc_t[p, in_force + i]
                         hc[p, i, :] = hc[p, in_force + i, :]
                     pi[p, HC_LEN] = m
+        if L == h_t.shape[1]:
+            raise ValueError("prediction history outgrew the compiled loop's buffer")
         h_t[p, L] = t
         pi[p, H_LEN] = L + 1
         return L
@@ -315,8 +335,8 @@ if NUMBA_MISSING is None:
                 else:
                     e2 = (e1 - pv[p, E1_LAST, j]) / ds + alpha * e1
                     pv[p, INTEGRAL, j] += ds * (beta * e2 + pv[p, EPHI, j])
-                    pv[p, PI, j] += ds * _sign(pv[p, ETA, j])
-                phi = pv[p, K, j] * (e2 + pv[p, INTEGRAL, j]) + pv[p, K0, j] * pv[p, PI, j]
+                    pv[p, SGN_INTEGRAL, j] += ds * _sign(pv[p, ETA, j])
+                phi = pv[p, K, j] * (e2 + pv[p, INTEGRAL, j]) + pv[p, K0, j] * pv[p, SGN_INTEGRAL, j]
                 pv[p, EPHI, j] = 0.0 if found == 1 else c_s[n + j] - phi
                 if ds > 0.0:
                     pv[p, EPHI_F, j] += ds * (pv[p, EPHI, j] - beta * pv[p, EPHI_F, j])
@@ -363,7 +383,7 @@ if NUMBA_MISSING is None:
             ctrl[i] = a if (a <= high[i] or a != a) else high[i]
 
     @njit(cache=True)
-    def run_block(lo, hi, times, every, publish_every, dt, m_ptr, m_idx, c_ptr, c_idx,
+    def _run_steps(lo, hi, times, every, publish_every, dt, m_ptr, m_idx, c_ptr, c_idx,
                   step_fn, model_addr, data_addr, qpos, qvel, ctrl, qfrc, tau_low, tau_high, ri, rf,
                   meas_t, meas_q, cmd_t, cmd_tau, ci, u, des, G, feedforward, mp, seen, ring,
                   pf, pi, pv, x, c, A, h_t, h_x, hc_t, hc,
@@ -502,13 +522,16 @@ def _kind(p) -> int:
 
 
 class Rollout:
-    """The compiled engine's state for one run: built from the started node objects, written back at the end.
+    """The compiled engine's state for one run, taken from node objects fresh from their ``start`` at t = 0.
 
     ``run_block(lo, hi, meas, cmd)`` runs the channels ahead over the block's sends and deliveries,
-    then the kernel over the block, filling lockstep.run's row arrays.
+    then the kernel over the block, filling lockstep.run's row arrays; ``finish`` writes the run's
+    outcome back into the node objects (see there for what it leaves out).
     """
 
     def __init__(self, sc, plant, robot, cloud, times: list, every: int, rows: dict):
+        if robot.steps != 0 or cloud.seq != -1 or cloud.receiver.held is not None:
+            raise ValueError("Rollout takes a robot and a cloud fresh from start(), before any tick")
         n, steps = plant.dof, len(times)
         self.plant, self.robot, self.cloud = plant, robot, cloud
         self.times, self.every, self.dt = times, every, plant.dt
@@ -530,7 +553,8 @@ class Rollout:
         self.rf = np.array([robot.last_command_time, robot.watchdog_timeout, robot.safe_damping, plant.env_sine,
                             plant._inside_low, plant._inside_high])
         rec = cloud.receiver
-        self.ci = np.array([cloud.awaiting_first, cloud.seq, -1, 0, 0, 0, 0, 0, rec.freshest], dtype=np.int64)
+        self.ci = np.array([cloud.awaiting_first, cloud.seq, -1, 0, rec.accepted, rec.stale, rec.duplicate,
+                            rec.rejected, rec.freshest], dtype=np.int64)
         self.u = np.array(cloud.u, dtype=float)
         self.G = np.ascontiguousarray(cloud.controller._gain)
         models = [cloud.controller.model, *(getattr(p, "model", None) for p in cloud.predictors)]
@@ -545,17 +569,21 @@ class Rollout:
         stacked = cloud.trajectory.stacked
         for j, now in enumerate(times[::every]):
             stacked(now, self.des[j])
-        self._load_predictors(cloud.predictors, n)
+        self._load_predictors(cloud.predictors, n, n_ticks)
+        t0 = time.perf_counter()
+        self.run_block(0, 0, None, None)  # compile, or load the compiled code from numba's cache
+        self.compile_s = time.perf_counter() - t0
 
-    def _load_predictors(self, predictors, n: int) -> None:
+    def _load_predictors(self, predictors, n: int, n_ticks: int) -> None:
         P = len(predictors)
+        # A history holds at most one entry per tick plus those of its resets (start, first measurement),
+        # and the node code's holds at most four horizons' worth (its capacity doubles only while the
+        # horizon covers more than half of it), at least 4096.
         cap = 4096
         for p in predictors:
             if hasattr(p, "history"):
-                # The history's capacity doubles only while the horizon holds more than half of it.
-                per_tick = self.every * self.dt
-                need = 4 * (int(math.ceil(p.history.horizon_s / per_tick)) + 4)
-                cap = max(cap, len(p.history._rows), need)
+                cap = max(cap, 4 * (int(math.ceil(p.history.horizon_s / (self.every * self.dt))) + 4))
+        cap = min(cap, n_ticks + 8)
         self.pf = np.zeros((P, 8))
         self.pi = np.zeros((P, 8), dtype=np.int64)
         self.pv = np.zeros((P, 12, n))
@@ -572,8 +600,11 @@ class Rollout:
             self.pi[i, KIND] = kind
             self.pi[i, ACTIVE] = 1
             self.x[i] = p.x
+            self.pi[i, STALE] = p.stale_measurements
+            if p.s_last is not None:
+                self.pi[i, HAS_S_LAST] = 1
+                self.pf[i, S_LAST] = p.s_last
             if kind == DELAYED:
-                self.pi[i, HAS_S_LAST] = p.s_last is not None
                 continue
             if p.model is not None:
                 if not np.array_equal(_model_parameters(p.model), self.mp):
@@ -589,24 +620,19 @@ class Rollout:
             self.h_x[i, :L] = h._x[:L]
             self.hc_t[i, :m] = h._c_t
             self.hc[i, :m] = h._c
-            if p.s_last is not None:
-                self.pi[i, HAS_S_LAST] = 1
-                self.pf[i, S_LAST] = p.s_last
             if kind == PID:
                 self.pf[i, [ALPHA, BETA]] = [p.alpha, p.beta]
                 self.pv[i, K], self.pv[i, K0] = p.K, p.K0
-                for row, name in ((E1_LAST, "e1_last"), (INTEGRAL, "integral"), (PI, "Pi"), (EPHI, "ephi"),
+                for row, name in ((E1_LAST, "e1_last"), (INTEGRAL, "integral"), (SGN_INTEGRAL, "Pi"), (EPHI, "ephi"),
                                   (EPHI_F, "ephi_f"), (ETA, "eta"), (PHI, "phi")):
                     self.pv[i, row] = getattr(p, name)
             else:
                 self.pv[i, KP] = p.K_prime
-                # k ** 2 on Python floats, as HighGainPredictor.correct computes it.
-                self.pv[i, KP2] = [k**2 for k in p._K_prime]
+                if kind == HIGH_GAIN_POSITION:
+                    # k ** 2 on Python floats, as HighGainPredictor.correct computes it (and only there).
+                    self.pv[i, KP2] = [k**2 for k in p._K_prime]
                 if p.y_last is not None:
                     self.pv[i, Y_LAST] = p.y_last
-        t0 = time.perf_counter()
-        self.run_block(0, 0, None, None)  # compile, or load the compiled code from numba's cache
-        self.compile_s = time.perf_counter() - t0
 
     def sync_active(self) -> None:
         """Freeze the shadows the divergence check retired (CloudNode.retire)."""
@@ -650,7 +676,7 @@ class Rollout:
             sched = (np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int64))
         r, d, pl = self.rows, self, self.plant
         fn, model, data = self.step_entry
-        run_block(lo, hi, self._times, self.every, self.publish_every, self.dt, *sched,
+        _run_steps(lo, hi, self._times, self.every, self.publish_every, self.dt, *sched,
                   fn, model, data, pl._qpos, pl._qvel, pl._ctrl, pl._qfrc, pl.tau_low, pl.tau_high, d.ri, d.rf,
                   d.meas_t, d.meas_q, d.cmd_t, d.cmd_tau, d.ci, d.u, d.des, d.G, d.feedforward, d.mp, d.seen, d.ring,
                   d.pf, d.pi, d.pv, d.x, d.c, d.A, d.h_t, d.h_x, d.hc_t, d.hc,
@@ -658,7 +684,13 @@ class Rollout:
         return hi - 1
 
     def finish(self, end: int) -> None:
-        """Fill the held measurement rows and write the final state back into the node objects."""
+        """Fill the held measurement rows; write the run's outcome back into the node objects.
+
+        Written back: the robot's, the receiver's and the predictors' counters, the watchdog's state, the
+        held measurement, the last command and desired state, each predictor's state, time and correction.
+        Left as at the start: the predictors' histories and PID integrals, the receiver's duplicate ring,
+        the robot's last commanded torque.  (Nothing reads them after a lockstep run.)
+        """
         r = self.rows
         held = r["HELD"][:end]
         has = held >= 0
@@ -674,6 +706,16 @@ class Rollout:
         cloud.awaiting_first, cloud.seq = bool(ci[C_AWAITING]), int(ci[C_SEQ])
         rec.accepted, rec.stale, rec.duplicate, rec.rejected = (int(v) for v in ci[C_ACCEPTED:C_REJECTED + 1])
         cloud.u = self.u.copy()
+        h = int(ci[C_HELD])
+        if h >= 0:
+            rec.held = JointState(robot.robot_id, h, float(self.meas_t[h]), float(self.meas_t[h]), self.meas_q[h].copy())
+        ticks = int(ci[C_SEQ]) + 1
+        if ticks > 0:
+            cloud._desired[...] = self.des[ticks - 1]
         for i, p in enumerate(cloud.predictors):
             p.x[...] = self.x[i]
             p.stale_measurements = int(self.pi[i, STALE])
+            p.s_last = float(self.pf[i, S_LAST]) if self.pi[i, HAS_S_LAST] else None
+            if hasattr(p, "c"):
+                p.t = float(self.pf[i, T])
+                p.c[...] = self.c[i]

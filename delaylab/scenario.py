@@ -172,8 +172,8 @@ class Controller(_Strict):
 
 class Lockstep(_Strict):
     # How `delaylab run` executes the loop.  python: the node code itself (RobotNode.tick, CloudNode.tick), the
-    # reference.  compiled: the same arithmetic compiled with numba (delaylab/compiled.py), about 3x faster,
-    # equal to the node code to 1e-9 (tested).  auto: compiled where numba imports, else python.
+    # reference.  compiled: the same arithmetic compiled with numba (delaylab/compiled.py), about 3x faster;
+    # bit-identical with 2 joints, equal to rounding with more (tested).  auto: compiled where numba imports.
     # metrics.json's `engine` says which ran.
     engine: Literal["auto", "python", "compiled"] = "auto"
 

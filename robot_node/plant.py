@@ -127,7 +127,9 @@ class Plant:
         import glob
         import os
 
-        found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.*")))
+        # The binding's own version first, should another lie beside it.
+        found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*")),
+                       key=lambda path: mujoco.__version__ not in os.path.basename(path))
         if not found or not hasattr(self.model, "_address"):
             raise RuntimeError(f"mujoco {mujoco.__version__}: no libmujoco beside the binding, or no _address")
         # The binding links this same library, so dlopen hands back the copy it already loaded.

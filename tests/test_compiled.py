@@ -1,10 +1,11 @@
 """The compiled lockstep loop (delaylab/compiled.py) against its slow, obvious reference: the node code.
 
 MuJoCo's rollout_test.py pattern: every series of a compiled run must equal the
-node-code run of the same scenario (to 1e-9: BLAS's summation order is not
-ported; on the machines measured they are bit-identical), and every counter and
+node-code run of the same scenario to 1e-9 (with more than 2 joints BLAS's
+summation order is not ported: they differ by rounding), and every counter and
 discrete outcome (deliveries, stale and duplicate measurements, watchdog
-entries, divergence time, retired shadows) exactly.
+entries, divergence time, retired shadows) exactly.  With the paper's 2 joints
+they are bit-identical, on numpy's OpenBLAS on x86-64 (the machines measured).
 """
 
 import json
@@ -48,13 +49,24 @@ VARIANTS = {
     "model_based": ["predictor.f=model_based", "shadows.0.f=model_based", "controller.feedforward=true"],
     "model_based_first_measurement": ["predictor.f=model_based", "cloud.initialise=first_measurement",
                                       "cloud.rate_hz=250", "predictor.integration_dt=0.0015"],
+    "model_based_diverges": ["predictor.f=model_based", "predictor.Ka=3e5", "duration_s=3"],
+    "huge_gain_full_state": ["shadows=[{kind: high_gain, name: hgx, K_prime: 2e154}]"],
+    "long_horizon": ["predictor.history_s=1e4", "shadows.0.history_s=1e7"],
+    "chain7": ["@chain7"],
+    "chain7_model_free_impaired": ["@chain7", "network.command.delay={kind: uniform, low: 0.0, high: 0.05}",
+                                   "network.command.duplicate=0.3", "robot.watchdog.timeout_s=0.02",
+                                   "shadows=[{kind: delayed_output, name: raw}, {kind: high_gain, name: hg, K_prime: 2.0}]"],
     "multisine_torque_limits": ["trajectory={kind: multisine, components: [{amplitude: [1.5, 1.0], omega: 3.0},"
                                 " {amplitude: [0.3, 0.2], omega: 7.0}]}", "controller.Kc=40", "controller.Kd=40"],
 }
 
 
 def both(paper_yaml, sets):
-    runs = {e: lockstep.run(scenario.load(paper_yaml, [*SHORT, *sets, f"lockstep.engine={e}"]))
+    """The node-code run and the compiled run; a first entry "@NAME" runs scenarios/NAME.yaml instead of the paper's."""
+    path = paper_yaml
+    if sets and sets[0].startswith("@"):
+        path, sets = paper_yaml.parent / f"{sets[0][1:]}.yaml", sets[1:]
+    runs = {e: lockstep.run(scenario.load(path, [*SHORT, *sets, f"lockstep.engine={e}"]))
             for e in ("python", "compiled")}
     return runs["python"], runs["compiled"]
 
@@ -75,6 +87,7 @@ def same_metric(a, b, path):
         assert b == a, path
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the node code's numpy, on the diverging variants
 @pytest.mark.parametrize("name", VARIANTS)
 def test_compiled_loop_equals_the_node_code(paper_yaml, name):
     ref, fast = both(paper_yaml, VARIANTS[name])
@@ -89,11 +102,30 @@ def test_compiled_loop_equals_the_node_code(paper_yaml, name):
     assert ref.metrics.keys() == fast.metrics.keys()
     for key in ref.metrics.keys() - skip:
         same_metric(ref.metrics[key], fast.metrics[key], key)
-    # The node objects hold the run's final state in both engines.
+    # What Rollout.finish writes back into the node objects matches the node code's own final state.
     assert fast.cloud.receiver.counters() == ref.cloud.receiver.counters()
+    held_ref, held_fast = ref.cloud.receiver.held, fast.cloud.receiver.held
+    assert (held_ref is None) == (held_fast is None)
+    if held_ref is not None:
+        assert held_fast.seq == held_ref.seq and held_fast.t_sample == held_ref.t_sample
+        np.testing.assert_allclose(held_fast.q, held_ref.q, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fast.cloud.u, ref.cloud.u, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(fast.cloud.q_d, ref.cloud.q_d)
     for p, q in zip(ref.cloud.predictors, fast.cloud.predictors):
-        assert q.stale_measurements == p.stale_measurements
+        assert q.stale_measurements == p.stale_measurements and q.s_last == p.s_last
         np.testing.assert_allclose(q.x, p.x, rtol=1e-9, atol=1e-12)
+        if hasattr(p, "c"):
+            assert q.t == p.t
+            np.testing.assert_allclose(q.c, p.c, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("sets", [[], ["predictor.f=model_based", "shadows.0.f=model_based", "controller.feedforward=true"]],
+                         ids=["paper", "model_based_feedforward"])
+def test_two_joints_are_bit_identical(paper_yaml, sets):
+    """The port sums, and solves M^-1, with the operations numpy's OpenBLAS uses on x86-64 (see delaylab/compiled.py)."""
+    ref, fast = both(paper_yaml, [*sets, "duration_s=10"])
+    for key, a in ref.timeseries.items():
+        np.testing.assert_array_equal(fast.timeseries[key], a, err_msg=key)
 
 
 def test_the_variants_reach_the_paths_they_name(paper_yaml):
