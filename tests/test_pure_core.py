@@ -15,6 +15,8 @@ CORE = [
     "delaylab.metrics",
     "delaylab.scenario",
     "robot_node.node",
+    # Not pure (numba), but no edge either: it reaches MuJoCo's mj_step only through the address the plant gives.
+    "delaylab.compiled",
 ]
 
 
