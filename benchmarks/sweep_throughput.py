@@ -31,6 +31,7 @@ def main() -> None:
     steps = int(round(sc.duration_s / sc.physics.dt))
     cores = os.cpu_count() or 1
 
+    lockstep.warm_up(sc)  # the single run is timed in steady state: numba's one-time load is not in it
     t0 = time.perf_counter()
     lockstep.run(sc)
     single = steps / (time.perf_counter() - t0)

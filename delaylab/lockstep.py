@@ -179,6 +179,16 @@ def run(sc: Scenario) -> RunResult:
     return RunResult(metrics, ts, plant, cloud)
 
 
+def warm_up(sc: Scenario) -> None:
+    """Load the compiled loop into this process with a two-step run of ``sc``, when it runs compiled.
+
+    Worker processes forked afterwards (sweeps, the report) start with it loaded instead of each
+    loading numba's cache (about 0.4 s) or compiling.
+    """
+    if choose_engine(sc) == "compiled":
+        run(sc.model_copy(update={"duration_s": 2 * sc.physics.dt, "fleet": []}))
+
+
 def choose_engine(sc: Scenario) -> str:
     """``lockstep.engine`` resolved: auto is compiled where delaylab.compiled supports the scenario, else python."""
     engine = sc.lockstep.engine

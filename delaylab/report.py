@@ -721,6 +721,9 @@ def main(args) -> int:
     jobs.extend(checks)
 
     results = {}
+    from delaylab import lockstep
+
+    lockstep.warm_up(specs["pid_in_loop"])  # the pool's workers fork from here with the compiled loop loaded
     with ProcessPoolExecutor(max_workers=jobs_n) as pool:
         futures = [pool.submit(run_job, j) for j in jobs]
         for i, fut in enumerate(as_completed(futures), 1):

@@ -121,6 +121,10 @@ def run_sweep(scenario_path: str, grid_items: list[str], *, seeds: int, out: Pat
             f.write("\n")  # close the line an interruption cut short, so new rows start clean
     todo = [r for r in runs if r["key"] not in done]
     if todo:
+        if not scheduler:
+            from delaylab import lockstep
+
+            lockstep.warm_up(base)  # the pool's workers fork from here with the compiled loop loaded
         engine, submit, completed = _submitter(scheduler, jobs)
         try:
             futures = {submit(run_one, data, base.source_dir, _overrides(r)): r for r in todo}
