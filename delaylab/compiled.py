@@ -81,8 +81,9 @@ def _model_parameters(model) -> np.ndarray:
 if NUMBA_MISSING is None:
 
     @intrinsic
-    def _call_mj_step(typingctx, fn, model, data):
-        """mj_step(model, data) through its C address: no Python call, and cacheable (no address baked in)."""
+    def _call_mj(typingctx, fn, model, data):
+        """A MuJoCo (const mjModel*, mjData*) function (mj_step, mj_kinematics) through its C address: no Python
+        call, and cacheable (no address baked in)."""
         sig = types.void(types.intp, types.intp, types.intp)
 
         def codegen(context, builder, signature, args):
@@ -502,13 +503,41 @@ if NUMBA_MISSING is None:
                 minus_sine = -rf[R_SINE]
                 for i in range(n):
                     qfrc[i] = minus_sine * math.sin(qpos[i])
-            _call_mj_step(step_fn, model_addr, data_addr)
+            _call_mj(step_fn, model_addr, data_addr)
             ri[R_STEPS] += 1
             if ri[R_STEPS] % publish_every == 0:
                 ri[R_SEQ] += 1
                 meas_t[ri[R_SEQ]] = now + dt
                 meas_q[ri[R_SEQ]] = qpos
             TAU[k] = ctrl
+
+
+if NUMBA_MISSING is None:
+
+    @njit(cache=True)
+    def _chain_points(fn, model, data, qpos, xpos, site_xpos, bodies, site, q_batch, rows, out):
+        """Plant.chain_points' loop: mj_kinematics on the scratch data per row, no Python call per row."""
+        nb = bodies.shape[0]
+        for i in rows:
+            qpos[:] = q_batch[i]
+            _call_mj(fn, model, data)  # any (const mjModel*, mjData*) function: here mj_kinematics
+            for b in range(nb):
+                out[i, b, :] = xpos[bodies[b]]
+            out[i, nb, :] = site_xpos[site] if site >= 0 else xpos[bodies[nb - 1]]
+
+
+def chain_points(plant, q_batch: np.ndarray) -> np.ndarray:
+    """``plant.chain_points(q_batch)`` compiled: the same points, from the same mj_kinematics (tested equal)."""
+    q_batch = np.ascontiguousarray(np.atleast_2d(np.asarray(q_batch, dtype=np.float64)))
+    bodies, site = plant.chain_layout()
+    out = np.full((len(q_batch), len(bodies) + 1, 3), np.nan)
+    rows = np.flatnonzero(np.isfinite(q_batch).all(axis=1))
+    qpos, xpos, site_xpos = plant.scratch_arrays()
+    if site < 0:
+        site_xpos = np.zeros((1, 3))
+    _chain_points(*plant.c_entry("mj_kinematics", scratch=True), qpos, xpos, site_xpos, bodies.astype(np.int64),
+                  site, q_batch, rows.astype(np.int64), out)
+    return out
 
 
 def _kind(p) -> int:
@@ -538,7 +567,7 @@ class Rollout:
         self.publish_every = robot.publish_every
         self._times = np.asarray(times, dtype=float)
         self.rows = rows
-        self.step_entry = plant.step_entry()
+        self.step_entry = plant.c_entry("mj_step")
         n_meas = steps // self.publish_every + 2
         n_ticks = (steps + every - 1) // every
         self.meas_t = np.zeros(n_meas)

@@ -228,12 +228,16 @@ def _check(t, Q, QD, QH, QDH, cloud, lo: int, hi: int, limit: float) -> float | 
     return None if first is None else float(t[lo + first])
 
 
-def arm_poses(plant, ts: dict, in_loop: str, stride: int) -> dict:
-    """Chain points of the true, predicted and delayed arm every ``stride`` steps (NaN rows in between)."""
+def arm_poses(plant, ts: dict, in_loop: str, stride: int, chain_points=None) -> dict:
+    """Chain points of the true, predicted and delayed arm every ``stride`` steps (NaN rows in between).
+
+    ``chain_points(plant, q_batch)``: how to compute them (default ``plant.chain_points``; the compiled
+    loop's ``compiled.chain_points`` gives the same points without a Python call per row).
+    """
     rows = np.arange(0, len(ts["t"]), stride)
     poses = {}
     for name, key in (("true", "q"), ("predicted", f"q_hat_{in_loop}"), ("delayed", "y")):
-        pts = plant.chain_points(ts[key][rows])
+        pts = plant.chain_points(ts[key][rows]) if chain_points is None else chain_points(plant, ts[key][rows])
         full = np.full((len(ts["t"]), *pts.shape[1:]), np.nan)
         full[rows] = pts
         poses[name] = full
@@ -259,9 +263,12 @@ def record(result: RunResult, sc: Scenario, *, save=None, viewer=None, recording
     cloud, plant, ts = result.cloud, result.plant, result.timeseries
     names = [p.name for p in cloud.predictors]
     stride = max(1, int(round(1.0 / (pose_rate_hz * sc.physics.dt))))
-    poses = arm_poses(plant, ts, cloud.predictor.name, stride)
+    fast = None
+    if result.metrics.get("engine") == "compiled":
+        from delaylab.compiled import chain_points as fast
+    poses = arm_poses(plant, ts, cloud.predictor.name, stride, fast)
     ee = arm_poses(plant, {"t": ts["t"], "q": ts["q_desired"], f"q_hat_{cloud.predictor.name}": ts["q_desired"],
-                           "y": ts["q_desired"]}, cloud.predictor.name, stride)["true"][:, -1]
+                           "y": ts["q_desired"]}, cloud.predictor.name, stride, fast)["true"][:, -1]
     joint_names = plant.joint_names
     if not prefix:
         telemetry.send_blueprint(rec, plant.dof, names, joint_names=joint_names)

@@ -116,11 +116,12 @@ class Plant:
                 qfrc[i] = minus_sine * math.sin(q)
         mujoco.mj_step(self.model, self.data)
 
-    def step_entry(self) -> tuple[int, int, int]:
-        """Addresses of MuJoCo's C ``mj_step`` and of this plant's mjModel and mjData.
+    def c_entry(self, function: str = "mj_step", *, scratch: bool = False) -> tuple[int, int, int]:
+        """Addresses of MuJoCo's C ``function`` (one taking ``(const mjModel*, mjData*)``: mj_step,
+        mj_kinematics) and of this plant's mjModel and mjData (its scratch copy with ``scratch``).
 
-        For a compiled loop (delaylab.compiled) that steps this same model and data with no Python call
-        per step; it applies the environment force itself, as ``step`` does.  RuntimeError where the
+        For the compiled loop (delaylab.compiled), which steps this same model and data with no Python
+        call per step and applies the environment force itself, as ``step`` does.  RuntimeError where the
         MuJoCo library or the addresses cannot be found (a binding without ``_address``).
         """
         import ctypes
@@ -133,8 +134,19 @@ class Plant:
         if not found or not hasattr(self.model, "_address"):
             raise RuntimeError(f"mujoco {mujoco.__version__}: no libmujoco beside the binding, or no _address")
         # The binding links this same library, so dlopen hands back the copy it already loaded.
-        fn = ctypes.cast(ctypes.CDLL(found[0]).mj_step, ctypes.c_void_p).value
-        return int(fn), int(self.model._address), int(self.data._address)
+        fn = ctypes.cast(getattr(ctypes.CDLL(found[0]), function), ctypes.c_void_p).value
+        data = self._scratch if scratch else self.data
+        return int(fn), int(self.model._address), int(data._address)
+
+    def chain_layout(self) -> tuple[np.ndarray, int]:
+        """(body id of each joint, the last site's id or -1): what ``chain_points`` draws."""
+        m = self.model
+        return np.array([int(m.jnt_bodyid[j]) for j in range(m.njnt)]), m.nsite - 1
+
+    def scratch_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The scratch copy's (q, body positions, site positions) arrays, for a compiled ``chain_points``."""
+        s = self._scratch
+        return s.qpos, s.xpos, s.site_xpos
 
     def inertia(self, q) -> np.ndarray:
         """MuJoCo's M(q) (mj_fullM), evaluated on a scratch copy."""
@@ -161,8 +173,7 @@ class Plant:
         q_batch = np.atleast_2d(np.asarray(q_batch, dtype=np.float64))
         s = self._scratch
         m = self.model
-        bodies = np.array([int(m.jnt_bodyid[j]) for j in range(m.njnt)])
-        site = m.nsite - 1
+        bodies, site = self.chain_layout()
         out = np.full((len(q_batch), len(bodies) + 1, 3), np.nan)
         finite = np.flatnonzero(np.isfinite(q_batch).all(axis=1))
         qpos, xpos, kinematics = s.qpos, s.xpos, mujoco.mj_kinematics

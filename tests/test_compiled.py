@@ -166,3 +166,17 @@ def test_cli_says_which_engine_ran(paper_yaml, tmp_path):
     assert res.returncode == 0, res.stderr
     assert "compiled engine)" in res.stdout
     assert json.loads((tmp_path / "metrics.json").read_text())["engine"] == "compiled"
+
+
+@pytest.mark.parametrize("model", ["paper", "chain7"])
+def test_compiled_chain_points_equal_the_plants(paper_yaml, model):
+    """The recording's arm poses: the compiled loop over mj_kinematics against Plant.chain_points, bit for bit."""
+    from delaylab import build, compiled
+
+    plant = build.make_plant(scenario.load(paper_yaml.parent / f"{model}.yaml"))
+    q = np.random.default_rng(3).uniform(-3, 3, size=(500, plant.dof))
+    q[[7, 100]] = np.nan
+    ref = plant.chain_points(q)
+    fast = compiled.chain_points(plant, q)
+    np.testing.assert_array_equal(fast, ref)
+    assert np.isnan(fast[7]).all() and np.isfinite(fast[8]).all() and len(np.unique(fast[:, -1, 0])) > 400
