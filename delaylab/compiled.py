@@ -106,6 +106,14 @@ if NUMBA_MISSING is None:
         return sig, codegen
 
     @njit(cache=True)
+    def _sum_is_finite(values):
+        """The nodes' finiteness test: the sum, left to right, is finite (exactly when all are, short of overflow)."""
+        s = 0.0
+        for v in values:
+            s += v
+        return np.isfinite(s)
+
+    @njit(cache=True)
     def _sign(v):
         return 1.0 if v > 0.0 else -1.0 if v < 0.0 else v
 
@@ -411,10 +419,7 @@ if NUMBA_MISSING is None:
                 held = ci[C_HELD]
                 for r in range(m_ptr[b], m_ptr[b + 1]):
                     idx = m_idx[r]
-                    s = 0.0
-                    for v in meas_q[idx]:
-                        s += v
-                    if not np.isfinite(s):
+                    if not _sum_is_finite(meas_q[idx]):
                         ci[C_REJECTED] += 1
                         continue
                     if seen[idx] != 0:
@@ -474,10 +479,7 @@ if NUMBA_MISSING is None:
             newest = -1
             for r in range(c_ptr[b], c_ptr[b + 1]):
                 j = c_idx[r]
-                s = 0.0
-                for v in cmd_tau[j]:
-                    s += v
-                if not np.isfinite(s):
+                if not _sum_is_finite(cmd_tau[j]):
                     ri[R_DROPPED] += 1
                 elif j <= ri[R_CMD_SEQ] or now - cmd_t[j] > rf[R_TIMEOUT]:
                     ri[R_STALE] += 1
