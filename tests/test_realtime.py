@@ -165,12 +165,14 @@ def test_up_tracks_like_lockstep_and_leaves_nothing_behind(tmp_path):
     assert np.mean(t_from == t_sample) > 0.95 and np.median(t_in - t_from) > 0
     ts = np.load(out / "timeseries.npz")
     assert len(ts["t"]) == 10000
-    # The cloud's series start at its first tick, a few ms after the robot's clock on a quiet machine; a
-    # loaded one has delayed it past 5 ms (CI), so allow the watchdog's budget.  From then on no gap.
-    ticking = np.isfinite(ts["q_hat_pid"]).all(axis=1)
-    first = int(np.argmax(ticking))
-    assert ticking.any() and first < 300, f"the cloud's first tick came at row {first}"
-    assert ticking[first:].all() and np.isfinite(ts["tau_cmd"][first:]).all()
+    # The cloud's series start at its first tick, a few ms after the robot's clock on a quiet machine.  A
+    # loaded one (CI) has left them empty past 5 ms: a start-up stall (README, "Startup stalls beside other
+    # load") delays the first ticks, or spaces them over the 50 ms the merge bridges.  Allow the watchdog's
+    # 0.3 s budget for it, then no gap.
+    ticking = np.isfinite(ts["q_hat_pid"]).all(axis=1) & np.isfinite(ts["tau_cmd"]).all(axis=1)
+    assert ticking[:300].any(), "no cloud tick in the first 0.3 s"
+    gaps = np.flatnonzero(~ticking[300:])
+    assert len(gaps) == 0, f"the cloud's series have {len(gaps)} empty rows after 0.3 s, from row {300 + gaps[0]}"
     for role in ("robot", "shim", "cloud"):
         assert (out / f"{role}.npz").exists() and not (out / f"{role}.rows").exists()
     assert {"/joint/joint1/q", "/torque/joint1/applied"} <= entities(out / "robot.rrd")
