@@ -20,10 +20,13 @@ which step.  The trajectory is evaluated by the real trajectory at each cloud
 tick ahead of the run.
 
 How close the two engines are.  With 2 joints (the paper's arm) they are
-bit-identical on the machines measured (x86-64, numpy's OpenBLAS): the port
-sums as OpenBLAS does there, and solves M^-1 with OpenBLAS's operations.  With
-more joints numpy's matrix products sum in an order of BLAS's own and the
-series differ by rounding (1e-14 over a stable run of scenarios/chain7.yaml);
+bit-identical where numpy's OpenBLAS runs its SkylakeX (AVX-512) kernels, as on
+the machines measured: the port sums as OpenBLAS does there, and solves M^-1
+with its operations (fused multiply-adds included).  Under OpenBLAS's Haswell,
+Zen or SandyBridge kernels the model-free runs stay bit-identical and the
+model-based ones differ by rounding.  With more joints numpy's matrix products
+sum in an order of BLAS's own and the series differ by rounding (up to 1e-13
+over a stable 60 s run of scenarios/chain7.yaml);
 a run that amplifies rounding (one diverging, or chaotic) amplifies that
 difference with it, as it would between two builds of numpy.
 tests/test_compiled.py requires 1e-9 on every series and equal counters, on
@@ -67,9 +70,20 @@ C_AWAITING, C_SEQ, C_HELD, C_N_SEEN, C_ACCEPTED, C_STALE, C_DUPLICATE, C_REJECTE
 
 
 def unsupported(sc) -> str | None:
-    """Why the compiled loop cannot run this scenario, or None."""
-    # Every predictor, controller and model the scenario schema offers is ported; only numba can be missing.
-    return NUMBA_MISSING
+    """Why the compiled loop cannot run this scenario, or None.
+
+    Every predictor, controller and model the scenario schema offers is ported: only numba, or a MuJoCo
+    library the compiled loop can call (robot_node.plant.c_library), can be missing.
+    """
+    if NUMBA_MISSING:
+        return NUMBA_MISSING
+    from robot_node.plant import c_library
+
+    try:
+        c_library()
+    except (RuntimeError, OSError) as exc:
+        return str(exc)
+    return None
 
 
 def _model_parameters(model) -> np.ndarray:
@@ -719,8 +733,9 @@ class Rollout:
 
         Written back: the robot's, the receiver's and the predictors' counters, the watchdog's state, the
         held measurement, the last command and desired state, each predictor's state, time and correction.
-        Left as at the start: the predictors' histories and PID integrals, the receiver's duplicate ring,
-        the robot's last commanded torque.  (Nothing reads them after a lockstep run.)
+        Left as at the start: the predictors' histories, PID integrals and high-gain ``y_last``, the
+        receiver's duplicate ring, the robot's ``tau_commanded`` and ``tau_applied`` (its applied torque is
+        the plant's actuator input, which is current).  Nothing reads them after a lockstep run.
         """
         r = self.rows
         held = r["HELD"][:end]

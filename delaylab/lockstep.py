@@ -183,7 +183,7 @@ def warm_up(sc: Scenario) -> None:
     """Load the compiled loop into this process with a two-step run of ``sc``, when it runs compiled.
 
     Worker processes forked afterwards (sweeps, the report) start with it loaded instead of each
-    loading numba's cache (about 0.4 s) or compiling.
+    importing numba and loading its cache (about 0.5-0.8 s), or compiling.
     """
     if choose_engine(sc) == "compiled":
         run(sc.model_copy(update={"duration_s": 2 * sc.physics.dt, "fleet": []}))

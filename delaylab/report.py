@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from delaylab import conditions
+from delaylab import conditions, sweep
 from delaylab import scenario as scenario_mod
 from delaylab.metrics import convergence_time
 from delaylab.scenario import ScenarioError
@@ -724,7 +724,7 @@ def main(args) -> int:
     from delaylab import lockstep
 
     lockstep.warm_up(specs["pid_in_loop"])  # the pool's workers fork from here with the compiled loop loaded
-    with ProcessPoolExecutor(max_workers=jobs_n) as pool:
+    with ProcessPoolExecutor(max_workers=jobs_n, mp_context=sweep.fork_context()) as pool:
         futures = [pool.submit(run_job, j) for j in jobs]
         for i, fut in enumerate(as_completed(futures), 1):
             r = fut.result()

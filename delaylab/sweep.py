@@ -94,13 +94,22 @@ def load_done(path: Path) -> dict[str, dict]:
     return done
 
 
+def fork_context():
+    """Linux's fork start method, named (Python 3.14 defaults to forkserver): workers then start with what the
+    parent loaded, the compiled lockstep loop among it (lockstep.warm_up).  Elsewhere the platform's default."""
+    import multiprocessing
+    import sys
+
+    return multiprocessing.get_context("fork") if sys.platform == "linux" else None
+
+
 def _submitter(scheduler: str | None, jobs: int):
     if scheduler:
         from distributed import Client, as_completed as dask_completed
 
         client = Client(scheduler)
         return client, client.submit, dask_completed
-    pool = ProcessPoolExecutor(max_workers=jobs or os.cpu_count())
+    pool = ProcessPoolExecutor(max_workers=jobs or os.cpu_count(), mp_context=fork_context())
     return pool, pool.submit, as_completed
 
 

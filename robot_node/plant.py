@@ -20,6 +20,23 @@ INTEGRATORS = {
 }
 
 
+def c_library() -> str:
+    """Path of the MuJoCo library the binding loaded, for a compiled caller; RuntimeError where there is none.
+
+    Looked for beside the binding (the PyPI wheels' layout), the binding's own version first should
+    another lie there; a binding without ``_address`` on its structs cannot hand their addresses out.
+    """
+    import glob
+    import os
+
+    found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*")),
+                   key=lambda path: mujoco.__version__ not in os.path.basename(path))
+    if not found or not hasattr(mujoco.MjModel, "_address"):
+        raise RuntimeError(f"mujoco {mujoco.__version__}: no libmujoco beside the binding, or no _address")
+    # The binding links this same library, so dlopen hands back the copy it already loaded.
+    return found[0]
+
+
 class Plant:
     """Apply torque, apply the environment force, step, read q and qd.
 
@@ -121,20 +138,12 @@ class Plant:
         mj_kinematics) and of this plant's mjModel and mjData (its scratch copy with ``scratch``).
 
         For the compiled loop (delaylab.compiled), which steps this same model and data with no Python
-        call per step and applies the environment force itself, as ``step`` does.  RuntimeError where the
-        MuJoCo library or the addresses cannot be found (a binding without ``_address``).
+        call per step and applies the environment force itself, as ``step`` does.  RuntimeError where
+        ``c_library`` does.
         """
         import ctypes
-        import glob
-        import os
 
-        # The binding's own version first, should another lie beside it.
-        found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*")),
-                       key=lambda path: mujoco.__version__ not in os.path.basename(path))
-        if not found or not hasattr(self.model, "_address"):
-            raise RuntimeError(f"mujoco {mujoco.__version__}: no libmujoco beside the binding, or no _address")
-        # The binding links this same library, so dlopen hands back the copy it already loaded.
-        fn = ctypes.cast(getattr(ctypes.CDLL(found[0]), function), ctypes.c_void_p).value
+        fn = ctypes.cast(getattr(ctypes.CDLL(c_library()), function), ctypes.c_void_p).value
         data = self._scratch if scratch else self.data
         return int(fn), int(self.model._address), int(data._address)
 

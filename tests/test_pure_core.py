@@ -29,3 +29,11 @@ def test_core_modules_leave_edges_unimported(root):
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_real_time_processes_leave_numba_unimported(root):
+    """The compiled lockstep loop is lockstep's alone: the three processes start without numba's 0.5 s."""
+    code = ("import sys\nimport robot_node.realtime, cloud_node.realtime, delaylab.shim, delaylab.realtime\n"
+            "print(','.join(m for m in ('numba', 'llvmlite', 'delaylab.compiled') if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
