@@ -574,7 +574,7 @@ class Rollout:
     outcome back into the node objects (see there for what it leaves out).
     """
 
-    def __init__(self, sc, plant, robot, cloud, times: list, every: int, rows: dict):
+    def __init__(self, plant, robot, cloud, times: list, every: int, rows: dict):
         if robot.steps != 0 or cloud.seq != -1 or cloud.receiver.held is not None:
             raise ValueError("Rollout takes a robot and a cloud fresh from start(), before any tick")
         n, steps = plant.dof, len(times)

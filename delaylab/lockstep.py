@@ -86,9 +86,9 @@ def run(sc: Scenario) -> RunResult:
     if engine == "compiled":
         from delaylab import compiled
 
-        rows = {"Q": Q, "QD": QD, "QDES": QDES, "TAU_CMD": TAU_CMD, "TAU": TAU, "XH": XH3, "Y": Y, "Y_T": Y_T,
-                "HELD": np.full(steps, -1, dtype=np.int64)}
-        fast = compiled.Rollout(sc, plant, robot, cloud, times, every, rows)
+        buffers = {"Q": Q, "QD": QD, "QDES": QDES, "TAU_CMD": TAU_CMD, "TAU": TAU, "XH": XH3, "Y": Y, "Y_T": Y_T,
+                   "HELD": np.full(steps, -1, dtype=np.int64)}
+        fast = compiled.Rollout(plant, robot, cloud, times, every, buffers)
         # Numba's compilation (or its load from the cache) is a one-time cost of the process, not the loop's.
         wall0 += fast.compile_s
         fast.start_channels(meas)
@@ -116,22 +116,23 @@ def run(sc: Scenario) -> RunResult:
             hi = min(lo + CHECK_EVERY + 1, steps)
             if fast is not None:
                 k = fast.run_block(lo, hi, meas, cmd)
-            for k, now in enumerate(times[lo:hi] if fast is None else (), lo):
-                if k % every == 0:
-                    for c in cloud_tick(now, meas_deliver(now)):
-                        cmd_send(c, now)
-                Q[k] = qpos
-                QD[k] = qvel
-                QDES[k] = q_d
-                TAU_CMD[k] = cloud.u
-                if receiver.held is not held:
-                    held = receiver.held
-                    held_from.append((k, held))
-                for xh, x in rows:
-                    xh[k] = x
-                for m in robot_tick(now, cmd_deliver(now)):
-                    meas_send(m, m.t_send)
-                TAU[k] = robot.tau_applied
+            else:
+                for k, now in enumerate(times[lo:hi], lo):
+                    if k % every == 0:
+                        for c in cloud_tick(now, meas_deliver(now)):
+                            cmd_send(c, now)
+                    Q[k] = qpos
+                    QD[k] = qvel
+                    QDES[k] = q_d
+                    TAU_CMD[k] = cloud.u
+                    if receiver.held is not held:
+                        held = receiver.held
+                        held_from.append((k, held))
+                    for xh, x in rows:
+                        xh[k] = x
+                    for m in robot_tick(now, cmd_deliver(now)):
+                        meas_send(m, m.t_send)
+                    TAU[k] = robot.tau_applied
             if hi - lo == CHECK_EVERY + 1:
                 for name, channel in (("measurement", meas), ("command", cmd)):
                     counts[name].append((times[k], *(getattr(channel, c) for c in IMPAIRMENTS)))
@@ -235,9 +236,10 @@ def arm_poses(plant, ts: dict, in_loop: str, stride: int, chain_points=None) -> 
     loop's ``compiled.chain_points`` gives the same points without a Python call per row).
     """
     rows = np.arange(0, len(ts["t"]), stride)
+    chain_points = chain_points or type(plant).chain_points
     poses = {}
     for name, key in (("true", "q"), ("predicted", f"q_hat_{in_loop}"), ("delayed", "y")):
-        pts = plant.chain_points(ts[key][rows]) if chain_points is None else chain_points(plant, ts[key][rows])
+        pts = chain_points(plant, ts[key][rows])
         full = np.full((len(ts["t"]), *pts.shape[1:]), np.nan)
         full[rows] = pts
         poses[name] = full
