@@ -42,8 +42,8 @@ import time
 import numpy as np
 
 from cloud_node.model import TwoLinkArm
-from delaylab.messages import JointState
 from cloud_node.predictors import DelayedOutput, HighGainPredictor, PidPredictor
+from delaylab.messages import JointState
 
 try:
     from llvmlite import ir
