@@ -306,7 +306,7 @@ if NUMBA_MISSING is None:
         pf[p, T] = now
 
     @njit(cache=True)
-    def _reset(p, t0, q0, qd0, n, pf, pi, pv, x, c, h_t, hc_t, hc, h_x):
+    def _reset(p, t0, q0, qd0, n, pf, pi, pv, x, c, h_t, h_x, hc_t, hc):
         """The predictor's reset(t0, q_hat0, qd_hat0)."""
         x[p, :n] = q0
         x[p, n:] = qd0
@@ -459,7 +459,7 @@ if NUMBA_MISSING is None:
                     y = meas_q[new]
                     if ci[C_AWAITING] != 0:
                         for p in range(P):
-                            _reset(p, t_s, y, zero, n, pf, pi, pv, x, c, h_t, hc_t, hc, h_x)
+                            _reset(p, t_s, y, zero, n, pf, pi, pv, x, c, h_t, h_x, hc_t, hc)
                             _advance(p, now, zero, n, pf, pi, x, c, A, h_t, h_x, hc_t, hc, tmp, mp)
                         ci[C_AWAITING] = 0
                     for p in range(P):

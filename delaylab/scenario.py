@@ -173,8 +173,8 @@ class Controller(_Strict):
 class Lockstep(_Strict):
     # How `delaylab run` executes the loop.  python: the node code itself (RobotNode.tick, CloudNode.tick), the
     # reference.  compiled: the same arithmetic compiled with numba (delaylab/compiled.py), about 3x faster;
-    # bit-identical with 2 joints, equal to rounding with more (tested).  auto: compiled where numba imports.
-    # metrics.json's `engine` says which ran.
+    # bit-identical with 2 joints on OpenBLAS's AVX-512 kernels, equal to rounding otherwise (tested).  auto:
+    # compiled where numba imports and MuJoCo's C library can be called.  metrics.json's `engine` says which ran.
     engine: Literal["auto", "python", "compiled"] = "auto"
 
 
