@@ -22,13 +22,10 @@ COPY cloud_node ./cloud_node
 RUN pip install --no-deps . && pip check
 COPY models ./models
 COPY scenarios ./scenarios
-# Compile the numba kernels at build: their cache (/root/.cache/delaylab/numba) is in the image, so
-# containers start warm.  Both engines: the python one calls the kernels as the real-time processes do.
-# A host whose CPU differs from the build machine's compiles them again on first use.
-RUN for engine in compiled python; do \
-        delaylab run scenarios/paper.yaml --set duration_s=2 --set metrics.transient_s=1 \
-            --set lockstep.engine=$engine --set 'expectations={}' --no-recording --quiet --out /tmp/warm || exit 1; \
-    done \
-    && rm -rf /tmp/warm
+# Compile the numba kernels at build: their cache (/root/.cache/delaylab/numba, keyed by the kernels' source,
+# not their path) is in the image, so containers start warm.  `delaylab warm` compiles what a scenario's
+# lockstep run and its real-time processes call.  A host whose CPU differs from the build machine's compiles
+# them again on first use.
+RUN delaylab warm scenarios/paper.yaml
 
 CMD ["delaylab", "run", "scenarios/paper.yaml", "--out", "/runs/lockstep"]

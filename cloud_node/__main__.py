@@ -1,4 +1,4 @@
-"""``python -m cloud_node SCENARIO ...``: the cloud process (see cloud_node.realtime)."""
+"""``python -m cloud_node SCENARIO ...``: the cloud process (cloud_node/process.py)."""
 
 import sys
 

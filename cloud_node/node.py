@@ -1,7 +1,8 @@
 """The cloud node: predictors, controller and outgoing torque commands.
 
 ``tick(now, inbox) -> outbox`` with no I/O; the same code runs in the lockstep runner and in the real-time
-process.  The built-in predictors share one bank, advanced and corrected by one kernel call each per tick
+process.  The built-in predictors of each kind share one state of their unit; the cloud's ``units`` (one
+state per kind it uses) are advanced and corrected by one kernel call each per tick
 (cloud_node.predictors.tick), the very calls the compiled rollout makes from its loop; any other predictor
 is driven through the predictor protocol.
 """
@@ -16,6 +17,7 @@ from cloud_node.model import NONE
 from cloud_node.predictors import BuiltinPredictor, stack
 from cloud_node.predictors import tick as bank_tick
 from cloud_node.receiver import MeasurementReceiver
+from delaylab.core.kernels import Entry
 from delaylab.core.messages import TorqueCommand
 
 
@@ -38,21 +40,19 @@ class CloudNode:
         self.predictors = [predictor, *self.shadows]
         self.builtin = [p for p in self.predictors if isinstance(p, BuiltinPredictor)]
         self.others = [p for p in self.predictors if not isinstance(p, BuiltinPredictor)]
-        self.bank = None
+        self.units = self._stack_units()
         self.model = tuple(NONE)
-        if self.builtin:
-            self.bank = stack([p.bank for p in self.builtin])
-            for i, p in enumerate(self.builtin):
-                p.bind(self.bank, i)
-            models = {p._model[0]: p._model for p in self.builtin if p.model is not None}
-            if len(models) > 1 or len({tuple(m[1]) for m in models.values()}) > 1:
-                raise ValueError("the cloud has one model: every model-based predictor must use it")
-            self.model = next(iter(models.values()), self.model)
-        self._bank_raw = None if self.bank is None else tuple(self.bank)
+        models = {p._model[0]: p._model for p in self.builtin if p.model is not None}
+        if len(models) > 1 or len({tuple(m[1]) for m in models.values()}) > 1:
+            raise ValueError("the cloud has one model: every model-based predictor must use it")
+        self.model = next(iter(models.values()), self.model)
+        self._predict = Entry(bank_tick.predict)
+        self._x = np.zeros((len(self.builtin), 2 * dof))  # predict's gathered predictions (the rollout records them)
+        self._none = np.zeros(dof)
         # The commands sent, for the predictors that integrate under the torques applied (Smith).
         self.commands = new_command_log(command_capacity, dof)
         self._commands = tuple(self.commands)
-        self.active = np.ones(len(self.builtin), dtype=np.int64)  # 0: a retired row of the bank
+        self.active = np.ones(len(self.builtin), dtype=np.int64)  # per built-in predictor; 0: retired
         self.retired: dict[str, float] = {}
         self.controller = controller
         self._builtin_loop = isinstance(controller, TrackingController) and isinstance(predictor, BuiltinPredictor)
@@ -66,6 +66,23 @@ class CloudNode:
         self.awaiting_first = False
         self.resync_gap_s = float(resync_gap_s)  # a longer gap in the sample times restarts the predictors
 
+    def _stack_units(self) -> tuple:
+        """One state per kind, each row's ``index`` its predictor's place in ``builtin``; every built-in
+        predictor bound to its row.  The kinds in one fixed order (their modules' names), whichever predictor
+        is in the loop: the tuple's type is what ``predict`` is compiled for, so a PID predictor with a
+        high-gain shadow and a high-gain predictor with a PID shadow share one compile."""
+        kinds: dict[type, list[int]] = {}
+        for i, p in enumerate(self.builtin):
+            kinds.setdefault(type(p.bank), []).append(i)
+        units = []
+        for _, members in sorted(kinds.items(), key=lambda kv: kv[0].__module__):
+            unit = stack([self.builtin[i].bank for i in members])
+            unit.index[:] = members
+            for row, i in enumerate(members):
+                self.builtin[i].bind(unit, row)
+            units.append(unit)
+        return tuple(units)
+
     def start(self, t0: float, initial: dict | None) -> None:
         """Reset every predictor to its initial guess, ``initial[name] = (q_hat0, qd_hat0)``.
 
@@ -75,18 +92,21 @@ class CloudNode:
         """
         self.awaiting_first = initial is None
         zero = np.zeros(self.dof)
-        for p in self.predictors:
-            p.reset(t0, *(initial[p.name] if initial else (zero, zero)))
+        guess = {p.name: initial[p.name] if initial else (zero, zero) for p in self.predictors}
         self.u = np.zeros(self.dof)
+        if self.units:
+            for i, p in enumerate(self.builtin):
+                self._x[i] = np.concatenate([np.asarray(v, dtype=np.float64) for v in guess[p.name]])
+            self._predict(self.units, self.active, float(t0), self.u, False, True, float(t0), self._none, -1,
+                          self.model, self._commands, self._x)
+        for p in self.others:
+            p.reset(t0, *guess[p.name])
 
-    def _start_from(self, now: float, t_sample: float, y: np.ndarray) -> None:
+    def _start_others_from(self, now: float, t_sample: float, y: np.ndarray) -> None:
         zero = np.zeros(self.dof)
-        if self.bank is not None:
-            bank_tick.start_entry(self._bank_raw, t_sample, y, now, self.model, self._commands)
         for p in self.others:
             p.reset(t_sample, y, zero)
             p.advance_to(now, zero)
-        self.awaiting_first = False
 
     def retire(self, name: str, t: float) -> None:
         """Freeze the shadow ``name`` from t on: it is no longer advanced or corrected."""
@@ -98,23 +118,30 @@ class CloudNode:
 
     def tick(self, now: float, inbox) -> list[TorqueCommand]:
         u = self.u
-        if self.bank is not None:
-            bank_tick.advance_entry(self._bank_raw, self.active, now, u, self.model, self._commands)
-        for p in self.others:
-            p.advance_to(now, u)
+        new = None
         if inbox:
             held = self.receiver.held
             new = self.receiver.offer(inbox)
-            if new is not None:
-                t_sample, y = new.t_sample, np.ascontiguousarray(new.q, dtype=np.float64)
-                if self.awaiting_first or bank_tick.measurements_resume(
-                        np.nan if held is None else held.t_sample, t_sample, self.resync_gap_s):
-                    self._start_from(now, t_sample, y)
-                if self.bank is not None:
-                    bank_tick.correct_entry(self._bank_raw, self.active, t_sample, y, int(new.applied), self.model,
-                                            self._commands)
-                for p in self.others:
-                    p.correct(now, t_sample, y)
+        restart = False
+        if new is not None:
+            t_sample, y = new.t_sample, np.ascontiguousarray(new.q, dtype=np.float64)
+            restart = self.awaiting_first or bool(bank_tick.measurements_resume(
+                np.nan if held is None else held.t_sample, t_sample, self.resync_gap_s))
+        if self.units:
+            if new is None:
+                self._predict(self.units, self.active, now, u, False, False, 0.0, self._none, -1, self.model,
+                              self._commands, self._x)
+            else:
+                self._predict(self.units, self.active, now, u, True, restart, t_sample, y, int(new.applied),
+                              self.model, self._commands, self._x)
+        for p in self.others:
+            p.advance_to(now, u)
+        if new is not None:
+            if restart:
+                self._start_others_from(now, t_sample, y)
+                self.awaiting_first = False
+            for p in self.others:
+                p.correct(now, t_sample, y)
         self.trajectory.stacked(now, self._desired)
         self.seq += 1
         if not self.awaiting_first:

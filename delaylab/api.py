@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from delaylab import scenario as scenario_mod
+from delaylab.core.extras import require
 from delaylab.results.fleet import fleet_metrics
 from delaylab.runners import lockstep
 from delaylab.runners.run import run_and_write
@@ -43,11 +44,10 @@ class RunResult:
     def to_pandas(self):
         """The per-step series as a pandas DataFrame indexed by t [s], one column per joint of each vector
         (``q_0``, ``q_1``, ...).  The shim's per-delivery series (``shim_*``, their own times) are left out.
-        Needs pandas (``pip install 'delaylab[pandas]'``)."""
-        try:
-            import pandas as pd
-        except ImportError:
-            raise ImportError("RunResult.to_pandas needs pandas: pip install 'delaylab[pandas]'") from None
+        Needs pandas (the ``pandas`` extra: ``pip install 'delaylab[pandas]'``)."""
+        require("pandas", "RunResult.to_pandas", "pandas")
+        import pandas as pd
+
         ts = self.timeseries
         if not ts:
             raise ValueError("a fleet's result has no series of its own: use result.robots[robot_id].to_pandas()")

@@ -12,6 +12,7 @@ import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
+from delaylab.core.extras import MissingExtra
 from delaylab.results.exits import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, run_exit_code
 from delaylab.results.exits import HELP as EXIT_HELP
 from delaylab.scenario import ScenarioError
@@ -112,6 +113,12 @@ def _parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", metavar="FILE", help="bag file to write (default: DIR/run.mcap)")
     ex.add_argument("--rate-hz", type=float, metavar="HZ",
                     help="at most HZ messages per second on each topic [Hz], > 0 (default: every recorded row)")
+    wm = command("warm", "compile the kernels that scenarios use now, into numba's cache, so that their runs start "
+                 "at once")
+    wm.add_argument("scenarios", nargs="*", metavar="SCENARIO",
+                    help="scenario YAML files (default: every scenario under scenarios/ here)")
+    wm.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE", help=SET_HELP)
+
     bm = command("benchmark", "every predictor in the loop and as a shadow over eight networks, as BENCHMARK.md")
     from delaylab.studies.benchmark import add_arguments as benchmark_arguments  # argparse only, nothing heavy
 
@@ -132,6 +139,8 @@ def cmd_run(args) -> int:
         print(f"  wrote {', '.join(str(w) for w in wrote)}" if not sc.fleet else
               f"  wrote {out}/metrics.json and, per robot, {out}/<robot>/metrics.json, timeseries.npz"
               + ("" if args.no_recording else f"; {out}/recording.rrd"))
+        if not args.no_recording:
+            print(f"  open the recording: rerun {out}/recording.rrd")
     return run_exit_code(metrics)
 
 
@@ -147,6 +156,8 @@ def cmd_up(args) -> int:
         print(f"  wrote {out}/metrics.json" + (", and per robot <robot>/metrics.json, timeseries.npz"
                                                 if "robots" in metrics else ", timeseries.npz")
               + ("" if args.no_recording else ", recording.rrd"))
+        if not args.no_recording:
+            print(f"  open the recording: rerun {out}/recording.rrd")
     return code
 
 
@@ -204,31 +215,57 @@ def cmd_benchmark(args) -> int:
 
 def cmd_export(args) -> int:
     from delaylab.results import export
-    from delaylab.results.exits import EXIT_FAILED
 
     try:
         path, messages = export.export_run(Path(args.dir), args.out and Path(args.out), rate_hz=args.rate_hz)
     except export.ExportError as exc:
         print(f"delaylab: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except export.MissingExtra as exc:
-        print(f"delaylab: {exc}", file=sys.stderr)
-        return EXIT_FAILED
     print(f"wrote {path}: {messages} messages, {path.stat().st_size / 1e6:.1f} MB")
     return EXIT_OK
 
 
+def cmd_warm(args) -> int:
+    import time
+
+    from delaylab import scenario
+    from delaylab.core import kernels
+    from delaylab.runners import lockstep
+    from delaylab.scenario import build
+
+    paths = [Path(p) for p in args.scenarios] or sorted(Path("scenarios").rglob("*.yaml"))
+    if not paths:
+        print("delaylab: warm: no SCENARIO given and no scenarios/ folder here", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for path in paths:
+        t0 = time.perf_counter()
+        sc = scenario.load(path, args.overrides)
+        lockstep.warm_up(sc)  # the compiled rollout, when the scenario runs compiled
+        for member in scenario.fleet_members(sc) if sc.fleet else [sc]:
+            build.warm_up(member)  # the node kernels: the python engine's and the real-time processes'
+        print(f"{path}: ready in {time.perf_counter() - t0:.1f} s")
+    print(f"cache: {kernels.cache_dir()}")
+    return EXIT_OK
+
+
+# The commands that may compile kernels: they say so on stderr when they do (delaylab.core.kernels).
+COMPILING = {"run", "up", "sweep", "report", "benchmark", "warm"}
+
 COMMANDS = {"run": cmd_run, "up": cmd_up, "report": cmd_report, "chain": cmd_chain, "analyze": cmd_analyze,
-            "sweep": cmd_sweep, "export": cmd_export, "benchmark": cmd_benchmark}
+            "sweep": cmd_sweep, "export": cmd_export, "benchmark": cmd_benchmark, "warm": cmd_warm}
 
 
 def main(argv=None) -> int:
     if argv is None and hasattr(signal, "SIGPIPE"):
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `delaylab run ... | head` ends quietly
     args = _parser().parse_args(argv)
+    if args.command in COMPILING and not getattr(args, "quiet", False):
+        from delaylab.core import kernels
+
+        kernels.announce_compiles()
     try:
         return COMMANDS[args.command](args)
-    except ScenarioError as exc:
+    except (ScenarioError, MissingExtra) as exc:
         print(f"delaylab: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

@@ -1,4 +1,4 @@
-"""``python -m robot_node SCENARIO ...``: the robot process (see robot_node.realtime)."""
+"""``python -m robot_node SCENARIO ...``: the robot process (robot_node/process.py)."""
 
 import sys
 

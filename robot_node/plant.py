@@ -234,7 +234,7 @@ class Plant:
         """Addresses of MuJoCo's C ``function`` (one taking ``(const mjModel*, mjData*)``: mj_step,
         mj_kinematics) and of this plant's mjModel and mjData (its scratch copy with ``scratch``).
 
-        For the compiled loop (delaylab.compiled), which steps this same model and data with no Python
+        For the compiled loop (delaylab.runners.rollout), which steps this same model and data with no Python
         call per step and applies the environment force itself, as ``step`` does.  RuntimeError where
         ``c_library`` does.
         """

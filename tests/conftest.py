@@ -17,13 +17,14 @@ def paper_yaml(root) -> Path:
     return root / "scenarios" / "paper.yaml"
 
 
-def pytest_sessionstart(session):
-    """Compile every kernel the real-time tests' processes call, or load it from numba's cache, before any test.
+@pytest.fixture(scope="session")
+def realtime_kernels():
+    """Every kernel the real-time tests' processes call, compiled or loaded from numba's cache, once.
 
-    On a fresh machine the first process that needs a kernel compiles it (minutes for all of them on a 2-core
-    VM); a real-time test's processes would spend their start-up doing so, three at once, and the test would
-    time out or judge a run whose first seconds were stalls.  `delaylab up` warms the same way before going
-    live (Process.warm_up); this does it once for the whole session.
+    On a fresh machine the first process that needs a kernel compiles it; a real-time test's three processes
+    would spend their start-up doing so at once, and the test would time out or judge a run whose first
+    seconds were stalls.  `delaylab up` warms the same way before going live (Process.warm_up); this does it
+    once for the session, for the tests that start processes (they ask for this fixture).
     """
     import numpy as np
 

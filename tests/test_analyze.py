@@ -24,6 +24,7 @@ def shadow_error(paper_yaml, delay, K_prime):
     return np.inf if not np.isfinite(tail).all() else float(np.abs(tail).max())
 
 
+@pytest.mark.slow
 def test_high_gain_margin_matches_simulation(paper_yaml):
     sc = scenario.load(paper_yaml, [*QUIET, "shadows=[{kind: high_gain, name: hg, K_prime: 5}]"])
     [row] = next(p for p in analyze.analyze(sc)["predictors"] if p["name"] == "hg")["margins"]

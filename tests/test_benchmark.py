@@ -239,6 +239,7 @@ def quick(tmp_path_factory):
     return json.loads((out / "benchmark.json").read_text()), (out / "BENCHMARK.md").read_text()
 
 
+@pytest.mark.slow
 def test_quick_measures_its_subset_at_full_length(quick):
     data, text = quick
     assert data["quick"] and data["seeds"] == list(range(1, QUICK_SEEDS + 1)) and data["duration_s"] == 60
@@ -259,6 +260,7 @@ def mean_of(data, net, method, role, field) -> float:
     return data["results"][net][method][role][field]["mean"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("net", ["uniform", "uniform_command_delay"])
 def test_quick_in_the_loop_the_predicting_methods_track_alike_and_the_delayed_output_worse(quick, net):
     """pid, smith_* and kalman_* run every seed and track within 5 % of the best mean (observed: within 1.7 % / 1.3 %);
@@ -275,6 +277,7 @@ def test_quick_in_the_loop_the_predicting_methods_track_alike_and_the_delayed_ou
     assert all(s["status"] == "diverged" or s["tracking"] > 1.0 for s in seeds_of(data, net, "high_gain_3", "loop"))
 
 
+@pytest.mark.slow
 def test_quick_the_high_gain_loop_diverges_only_with_the_command_delay(quick):
     """uniform: it never crosses the divergence limit (it tracks at 11.8-12.0 rad); with the command delay it
     diverges in every seed (observed at 32.7, 32.9 s / 25.3-45.6 s, of a 60 s run)."""
@@ -285,6 +288,7 @@ def test_quick_the_high_gain_loop_diverges_only_with_the_command_delay(quick):
         assert all(data["results"][net][m]["loop"]["diverged"] == 0 for m in GOOD + ("delayed_output",))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("net", ["uniform", "uniform_command_delay"])
 def test_quick_as_shadows_the_kalman_filter_predicts_best_by_a_wide_margin(quick, net):
     """kalman_mf has the lowest prediction RMS, every other method at least 3x its RMS in every seed (observed at
@@ -299,6 +303,7 @@ def test_quick_as_shadows_the_kalman_filter_predicts_best_by_a_wide_margin(quick
         assert pred["smith_cv"][i] < pred["pid"][i] / 2 and pred["delayed_output"][i] > 10 * pred["pid"][i]
 
 
+@pytest.mark.slow
 def test_quick_held_delay_the_paper_pid_diverges_and_the_model_based_methods_track(quick):
     """held: the paper's PID diverges in the loop in every seed within 5 s (observed 1.44, 1.75 s / 1.05-2.59 s), the
     high-gain predictor within the 20 s transient (observed 5.8-6.7 s / 5.2-8.7 s); smith_mb and kalman_mb run every

@@ -159,3 +159,20 @@ def test_ctrl_c_in_any_command_exits_130(paper_yaml, tmp_path, capsys, monkeypat
     monkeypatch.setattr(run, "run_and_write", interrupt)
     assert main(["run", str(paper_yaml), "--out", str(tmp_path), "--no-recording"]) == 130
     assert capsys.readouterr().err == "delaylab: interrupted\n"
+
+
+def test_a_recorded_run_ends_by_saying_how_to_open_its_recording(paper_yaml, tmp_path, capsys):
+    out = tmp_path / "rec"
+    assert main(["run", str(paper_yaml), *SHORT, "--out", str(out)]) == 0
+    last = capsys.readouterr().out.rstrip().splitlines()[-1]
+    assert last == f"  open the recording: rerun {out}/recording.rrd" and (out / "recording.rrd").exists()
+    assert main(["run", str(paper_yaml), *SHORT, "--out", str(out), "--no-recording"]) == 0
+    assert "open the recording" not in capsys.readouterr().out
+
+
+def test_the_summary_states_its_error_window_and_labels_the_shadows(paper_yaml, tmp_path, capsys):
+    assert main(["run", str(paper_yaml), *SHORT, "--out", str(tmp_path), "--no-recording"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1].split() == ["after", "the", "0.5", "s", "transient", "rms", "max"]
+    header = lines.index("  shadow predictors (fed the same measurements, not in the loop): prediction error [rad]")
+    assert lines[header + 1].startswith("  shadow high_gain_3 ")

@@ -76,6 +76,7 @@ def test_compose_file_validates_and_wires_the_run():
     assert dockerfile.index("-c constraints.txt") < dockerfile.index("COPY delaylab")
 
 
+@pytest.mark.usefixtures("realtime_kernels")
 def test_compose_commands_run_on_loopback(tmp_path):
     svc = services()
     router, grpc, web = free_port(), free_port(), free_port()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import struct
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -282,3 +283,12 @@ def test_bad_folders_exit_2_naming_the_folder(tmp_path, capsys):
         assert main(["export", str(folder), "--format", "mcap"]) == 2, folder
         assert needle in capsys.readouterr().err
     assert not list(tmp_path.rglob("*.mcap"))
+
+
+def test_without_the_ros_extra_export_is_exit_2_naming_the_extra_and_its_install(paper_run, tmp_path, capsys,
+                                                                                 monkeypatch):
+    monkeypatch.setitem(sys.modules, "mcap_ros2._dynamic", None)  # an import of it raises ImportError
+    assert main(["export", str(paper_run), "--format", "mcap", "--out", str(tmp_path / "x.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert "writing MCAP needs the ros extra" in err and ".venv/bin/pip install -e '.[ros]'" in err
+    assert not (tmp_path / "x.mcap").exists()

@@ -227,6 +227,8 @@ def test_faults_run_on_the_python_engine(capsys, tmp_path):
     assert "lockstep.engine" in capsys.readouterr().err
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_up_partitions_the_shims_channels_and_kills_and_restarts_the_cloud(tmp_path):
     """The partition first, while the first cloud commands: the restarted cloud's start took 2.5-9.3 s on this
     2-core VM (imports and kernels, 1.8-3.6 s of CPU at normal priority beside the real-time robot and shim), so

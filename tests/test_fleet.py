@@ -149,6 +149,8 @@ def test_fleet_recording_holds_every_robot_under_its_prefix(tmp_path):
             np.testing.assert_array_equal(v, z["q_hat_pid"][:, 1])
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_up_serves_a_fleet_from_one_cloud(tmp_path):
     """Two of scenarios/fleet4.yaml's robots in real time: two robot processes, one shim, one cloud; each tracks.
 
@@ -217,6 +219,7 @@ def test_up_serves_a_fleet_from_one_cloud(tmp_path):
     assert (out / "notes" / "metrics.json").exists()
 
 
+@pytest.mark.usefixtures("realtime_kernels")
 def test_fleet_processes_refuse_unknown_robots(tmp_path):
     import subprocess
     import sys
@@ -228,6 +231,8 @@ def test_fleet_processes_refuse_unknown_robots(tmp_path):
         assert res.returncode == 2 and needle in res.stderr, res.stderr
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_shim_and_cloud_give_up_on_a_robot_that_never_starts(tmp_path):
     """Two robots in the fleet, one started: the shim and the cloud serve it, give up on the other, exit 1."""
     import subprocess

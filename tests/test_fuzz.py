@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from delaylab.core.messages import JointState, TorqueCommand
 from delaylab.edges.transport import Inbox, Link, key_expressions, make_config
@@ -117,6 +118,7 @@ def dropped_warnings(stderr: str) -> int:
     return sum("dropped" in line for line in stderr.splitlines())
 
 
+@pytest.mark.usefixtures("realtime_kernels")
 def test_fuzzed_commands_never_reach_the_robots_motors(tmp_path):
     port = free_port()
     key_file, key = keyed(tmp_path)
@@ -151,6 +153,7 @@ def test_fuzzed_commands_never_reach_the_robots_motors(tmp_path):
     assert 0 < dropped_warnings(err) <= 8  # rate-limited: about one a second
 
 
+@pytest.mark.usefixtures("realtime_kernels")
 def test_fuzzed_measurements_never_reach_the_cloud_predictors(tmp_path):
     shim_port, cloud_port = free_port(), free_port()
     key_file, key = keyed(tmp_path)

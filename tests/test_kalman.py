@@ -9,7 +9,8 @@ import pytest
 
 from cloud_node.command_log import log_entry, new_command_log
 from cloud_node.model import TwoLinkArm
-from cloud_node.predictors import KalmanPredictor, history_capacity, tick
+from cloud_node.predictors import history_capacity, tick
+from cloud_node.predictors.kalman import KalmanPredictor
 from cloud_node.predictors.kalman import INITIAL_STD, fd_jacobian, two_link_jacobian
 from delaylab import scenario
 from delaylab.runners import lockstep
@@ -300,9 +301,9 @@ def drive_model_based(order, duration=0.6, lag=23, delta=3e-4, idt=4e-4, history
     cmds = tuple(new_command_log(4096, 2))
     estimates = []
     for k, t in enumerate(ticks):
-        tick.advance_row_entry(pred._raw, 0, float(t), np.zeros(2), pred._model, cmds)
+        tick.advance_row_entry(pred.bank, 0, float(t), np.zeros(2), pred._model, cmds)
         for j in arrivals.get(k, []):
-            tick.correct_row_entry(pred._raw, 0, float(samples[j]), ys[j], j, pred._model, cmds)
+            tick.correct_row_entry(pred.bank, 0, float(samples[j]), ys[j], j, pred._model, cmds)
         estimates.append(pred.x.copy())
         log_entry(cmds, float(t), torques[k])
     return pred, ticks, torques, samples, ys, arrivals, np.array(estimates), q_true, q0, qd0, idt

@@ -102,6 +102,8 @@ def runs(tmp_path_factory):
     return lock, up
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_up_records_the_entities_of_lockstep(runs):
     lock, up = runs
     locked, merged = entities(lock / "recording.rrd"), entities(up / "recording.rrd")
@@ -112,6 +114,8 @@ def test_up_records_the_entities_of_lockstep(runs):
     assert len(locked) > 40 and {"/arm/true/joints", "/arm/ee_desired_path", "/shim/command_counts/lost"} <= locked
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_the_live_parts_hold_them_all_each_from_the_process_that_knows_it(runs):
     """The per-process files are what each process streams live; together they are the merged recording."""
     _, up = runs
@@ -125,6 +129,8 @@ def test_the_live_parts_hold_them_all_each_from_the_process_that_knows_it(runs):
     assert "/arm/ee_desired_path" in entities(up / "robot.rrd")  # static: drawn once, before the run
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_no_view_of_the_blueprint_is_empty_live_or_merged(runs):
     lock, up = runs
     sc = scenario.load(PAPER, SHORT)
@@ -139,6 +145,8 @@ def test_no_view_of_the_blueprint_is_empty_live_or_merged(runs):
         assert {"/arm/true", "/arm/predicted", "/arm/delayed"} <= found["arm"]
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_live_values_agree_with_the_run_they_come_from(runs):
     """Errors equal the merged time series' at the same instants; the arms are the plant's kinematics of q, q_hat."""
     _, up = runs

@@ -82,6 +82,8 @@ def test_plugins_in_a_fleet_and_a_sweep(tmp_path, root):
     assert len(rows) == 2 and all(row["shadow.mine.prediction_rms"] > 0 for row in rows)
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_a_plugin_in_real_time(tmp_path, paper_yaml):
     """`delaylab up` with a user's shadow: the cloud process imports it and reports it like a built-in."""
     env = dict(os.environ, PYTHONPATH=str(HERE) + os.pathsep + os.environ.get("PYTHONPATH", ""))

@@ -4,7 +4,10 @@ import numpy as np
 import pytest
 
 from cloud_node.model import TwoLinkArm
-from cloud_node.predictors import DelayedOutput, HighGainPredictor, PidPredictor, new_bank
+from cloud_node.predictors import pid
+from cloud_node.predictors.delayed import DelayedOutput
+from cloud_node.predictors.high_gain import HighGainPredictor
+from cloud_node.predictors.pid import PidPredictor
 from cloud_node.predictors.history import history_clear, history_lookup, history_push, history_set_correction
 
 
@@ -12,7 +15,7 @@ class History:
     """The history kernels on row 0 of a bank of one joint (prediction [x, 0]), as a table of inserts and reads."""
 
     def __init__(self, horizon_s, capacity):
-        self.b = new_bank(1, 1, capacity)
+        self.b = pid.new_state(1, 1, capacity)
         self.b.horizon_s[0] = horizon_s
 
     def __len__(self):

@@ -56,6 +56,7 @@ def test_overall_is_the_common_verdict_or_names_where_a_claim_holds():
         "depends on the delay process: reproduced under a, c; not under b"
 
 
+@pytest.mark.slow
 def test_quick_run_remeasures_the_committed_per_seed_outcomes(quick, committed):
     _, q, _ = quick
     assert not committed["quick"] and committed["seeds"] >= 10  # the reference is a full report
@@ -67,6 +68,7 @@ def test_quick_run_remeasures_the_committed_per_seed_outcomes(quick, committed):
             assert v["holds"] == want, (cid, proc, v["measured"])
 
 
+@pytest.mark.slow
 def test_quick_verdicts_follow_from_its_outcomes(quick):
     _, q, _ = quick
     for cid, claim in q["claims"].items():
@@ -78,6 +80,7 @@ def test_quick_verdicts_follow_from_its_outcomes(quick):
         assert claim["verdict"] == report.overall(per), cid
 
 
+@pytest.mark.slow
 def test_quick_markdown_states_the_quick_verdicts_and_shows_its_figures(quick):
     out, q, text = quick
     assert md_verdicts(text) == {cid: c["verdict"] for cid, c in q["claims"].items()}
@@ -88,6 +91,7 @@ def test_quick_markdown_states_the_quick_verdicts_and_shows_its_figures(quick):
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 1000
 
 
+@pytest.mark.slow
 def test_quick_margin_cross_check(quick, committed):
     _, q, text = quick
     cross = q["crosscheck"]
@@ -99,6 +103,7 @@ def test_quick_margin_cross_check(quick, committed):
     assert "Each margin separates the stable from the unstable runs as predicted." in text
 
 
+@pytest.mark.slow
 def test_quick_page_words_the_conclusions_it_measured(quick):
     _, q, text = quick
     c = q["conclusions"]

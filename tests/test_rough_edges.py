@@ -66,8 +66,9 @@ def test_dependencies_are_installed_before_the_source_is_copied():
 def test_the_kernels_are_compiled_at_build_after_the_scenarios_are_there():
     steps = instructions()
     scenarios = next(i for i, (k, a) in enumerate(steps) if k == "COPY" and a.startswith("scenarios "))
-    warm = [a for k, a in steps[scenarios:] if k == "RUN" and "delaylab run scenarios/paper.yaml" in a]
-    assert warm and all(e in warm[0] for e in ("--no-recording", "compiled", "python", "duration_s="))
+    # `delaylab warm` compiles what both engines and the real-time processes call (tests/test_kernel_cache.py).
+    warm = [a for k, a in steps[scenarios:] if k == "RUN" and "delaylab warm scenarios/paper.yaml" in a]
+    assert warm
     assert steps[-1][0] == "CMD"
 
 

@@ -67,6 +67,8 @@ def test_run_exits_1_when_unsafe(tmp_path):
     assert json.loads((tmp_path / "metrics.json").read_text())["verdict"] == "unsafe"
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_up_exits_1_when_unsafe(tmp_path):
     """Real time: the robot is safe all run long; `up` says so and exits 1."""
     out = tmp_path / "rt"

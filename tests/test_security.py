@@ -83,6 +83,8 @@ def dropped_warnings(out: Path, role: str) -> list[float]:
     return times
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_a_rogue_session_cannot_command_feed_or_set_the_epoch_and_is_counted(tmp_path):
     out = tmp_path / "rt"
     run = up(out, ["duration_s=25", "metrics.transient_s=2"])
@@ -192,6 +194,8 @@ def test_a_rogue_session_cannot_command_feed_or_set_the_epoch_and_is_counted(tmp
     assert isinstance(overheard, TorqueCommand) and np.isfinite(overheard.tau).all()
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_without_authentication_the_same_rogue_commands_the_robot(tmp_path):
     """The test above fails without the protection: realtime.authenticate=false lets the rogue in."""
     out = tmp_path / "rt"
@@ -215,6 +219,7 @@ def test_without_authentication_the_same_rogue_commands_the_robot(tmp_path):
     assert np.isclose(robot["tau_cmd"], ROGUE_TAU).all(axis=1).sum() > 100  # the rogue drove the robot
 
 
+@pytest.mark.usefixtures("realtime_kernels")
 @pytest.mark.parametrize("role, module", [("robot", "robot_node"), ("shim", "delaylab.shim"), ("cloud", "cloud_node")])
 def test_processes_refuse_to_start_without_a_private_key(tmp_path, role, module):
     base = [sys.executable, "-m", module, str(PAPER), "--out", str(tmp_path / role), "--no-recording"]
@@ -226,6 +231,8 @@ def test_processes_refuse_to_start_without_a_private_key(tmp_path, role, module)
     assert res.returncode == 2 and "readable by others" in res.stderr, res.stderr[-2000:]
 
 
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
 def test_a_fake_epoch_does_not_stop_a_restarted_cloud(tmp_path):
     """The cloud killed while a rogue floods a fake epoch: the restarted one keeps the robot's and ticks."""
     out = tmp_path / "rt"
@@ -256,6 +263,7 @@ def test_a_fake_epoch_does_not_stop_a_restarted_cloud(tmp_path):
     assert run.returncode == 0, err[-3000:]
 
 
+@pytest.mark.usefixtures("realtime_kernels")
 def test_sessions_listen_nowhere_and_never_scout_unless_told(tmp_path):
     """Not even with a config file that leaves zenoh's defaults (listen on every interface, multicast on)."""
     from delaylab.edges.transport import run_router

@@ -10,7 +10,8 @@ import pytest
 
 from cloud_node.command_log import CommandLog, command_in_force, log_entry, new_command_log
 from cloud_node.model import TwoLinkArm
-from cloud_node.predictors import SmithPredictor, tick
+from cloud_node.predictors import tick
+from cloud_node.predictors.smith import SmithPredictor
 from delaylab.core.kernels import kernel
 
 T = 1e-3  # cloud tick [s]
@@ -127,11 +128,11 @@ def drive_model_based(lag_ticks: int = 20, n_ticks: int = 600, report=lambda j: 
     ref = ArmReference()
     sent_t, sent_u, got, want = [], [], [], []
     for k, t in enumerate(ticks):
-        tick.advance_row_entry(pred._raw, 0, float(t), np.zeros(2), pred._model, cmds)
+        tick.advance_row_entry(pred.bank, 0, float(t), np.zeros(2), pred._model, cmds)
         ref.integrate(t, sent_t, sent_u)
         j = k - lag_ticks
         if j >= 0:
-            tick.correct_row_entry(pred._raw, 0, float(samples[j]), ys[j], report(j), pred._model, cmds)
+            tick.correct_row_entry(pred.bank, 0, float(samples[j]), ys[j], report(j), pred._model, cmds)
             ref.correct(float(samples[j]), ys[j], report(j), sent_t, sent_u)
             got.append(pred.x.copy())
             want.append(ref.x.copy())

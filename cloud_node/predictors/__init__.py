@@ -1,20 +1,12 @@
 """State predictors for an n-DOF arm whose positions reach the cloud late (eq. 2).
 
-The built-in ones (the paper's PID predictor (11)-(17), the high-gain predictor (85), the delayed output, the
-age-aware Smith predictor and the Kalman filter with out-of-sequence measurements) are kernels over a
-:class:`PredictorBank`; :mod:`.builtin` wraps each in the predictor protocol.
+Each built-in kind is a unit, a module of this package with its own state and kernels: the paper's PID
+predictor (11)-(17) (:mod:`.pid`), the high-gain predictor (85) (:mod:`.high_gain`), the delayed output
+(:mod:`.delayed`), the age-aware Smith predictor (:mod:`.smith`) and the Kalman filter with out-of-sequence
+measurements (:mod:`.kalman`).  :mod:`.registry` names them; :mod:`.tick` runs a cloud's units.
 """
 
-from cloud_node.predictors.bank import PredictorBank, history_capacity, new_bank, stack
-from cloud_node.predictors.builtin import (
-                                          BuiltinPredictor,
-                                          DelayedOutput,
-                                          HighGainPredictor,
-                                          KalmanPredictor,
-                                          PidPredictor,
-                                          SmithPredictor,
-                                          per_joint,
-)
+from cloud_node.predictors.builtin import BuiltinPredictor, per_joint
+from cloud_node.predictors.state import history_capacity, stack
 
-__all__ = ["BuiltinPredictor", "DelayedOutput", "HighGainPredictor", "KalmanPredictor", "PidPredictor", "PredictorBank",
-           "SmithPredictor", "history_capacity", "new_bank", "per_joint", "stack"]
+__all__ = ["BuiltinPredictor", "history_capacity", "per_joint", "stack"]

@@ -1,4 +1,5 @@
-"""The predictor's own past predictions and corrections (Remark 2), kernels on a PredictorBank's row p.
+"""The predictor's own past predictions and corrections (Remark 2), kernels on row p of an integrating
+predictor's state (pid, high_gain).
 
 Entry j holds a tick time t_j and the prediction at t_j.  A correction is stored only when it changes: each
 applies from the tick at which it was set until the next (zero-order hold).  When the buffer is full, entries
@@ -9,7 +10,28 @@ drops its oldest half.
 
 from __future__ import annotations
 
+import numpy as np
+
 from delaylab.core.kernels import kernel
+
+# The fields of an integrating predictor's state that hold the held correction and the past, as ``fields``
+# makes them:
+#   c (P, 2n): the held correction [c1; c2] of (11)-(12): q_hat' = qd_hat + c1, qd_hat' = f + c2
+#   horizon_s (P,): how far back the history must reach [s]
+#   hist_n (P,) int64, hist_t (P, cap), hist_x (P, cap, 2n): tick times, increasing, and the prediction at each
+#   corr_n (P,) int64, corr_t (P, cap), corr (P, cap, 2n): tick times at which the correction changed, and the
+#   correction set then, held until the next
+FIELDS = ("c", "horizon_s", "hist_n", "hist_t", "hist_x", "corr_n", "corr_t", "corr")
+
+
+def fields(rows: int, dof: int, capacity: int) -> dict:
+    """The correction and history fields of ``rows`` predictors of ``dof`` joints, ``capacity`` entries each."""
+    P, n, cap = int(rows), int(dof), int(capacity)
+    if cap < 4:
+        raise ValueError(f"history capacity: at least 4 entries, got {cap}")
+    return dict(c=np.zeros((P, 2 * n)), horizon_s=np.full(P, 5.0), hist_n=np.zeros(P, dtype=np.int64),
+                hist_t=np.zeros((P, cap)), hist_x=np.zeros((P, cap, 2 * n)), corr_n=np.zeros(P, dtype=np.int64),
+                corr_t=np.zeros((P, cap)), corr=np.zeros((P, cap, 2 * n)))
 
 
 @kernel(inline=True)

@@ -50,15 +50,52 @@ than the capacity allows), and with them the measurements older than the oldest 
 from __future__ import annotations
 
 import math
-
 import numpy as np
 
 from cloud_node.command_log import age_of, command_in_force
 from cloud_node.model import TWO_LINK_ARM, forward_dynamics, two_link_inertia
+from cloud_node.predictors import state
+from cloud_node.predictors.builtin import BuiltinPredictor
 from delaylab.core.kernels import kernel
 
 INITIAL_STD = (1.0, 10.0, 100.0)  # default initial standard deviations of q, qd, qdd [rad, rad/s, rad/s^2]
 FD_STEP = 6e-6  # relative step of the central differences (about the cube root of the machine epsilon)
+
+
+State = state.unit_state(
+    __name__,  # the fields of every unit (cloud_node.predictors.state.COMMON), then:
+    "horizon_s",  # (P,) how far back measurements are fused (history_s) [s]
+    "applied_last",  # (P,) int64: the command in force at the newest sample (-1: none)
+    "command_delay",  # (P,) the command channel's delay as estimated from it [s]
+    # The past: kcap entries; the newest kept state is the filter's state at t.
+    "kf_qc",  # (P,) spectral density of the white jerk (model-free) or acceleration (model-based) noise
+    "kf_r2",  # (P,) variance of a position measurement [rad^2]
+    "kf_std0",  # (P, 3) initial standard deviations of q, qd, qdd [rad, rad/s, rad/s^2]
+    "kf_newest",  # (P,) the newest sample time fused [s]; NaN: none yet
+    "kf_n",  # (P,) int64: kept states in kf_t, kf_z, kf_P
+    "kf_t",  # (P, kcap) their times (tick times, and sample times newer than the row's), increasing
+    "kf_z",  # (P, kcap, 3n) the state: [q; qd; qdd] (model-free) or [q; qd; unused] (model-based)
+    "kf_P",  # (P, kcap, kcov) its covariance, flat: n 3x3 blocks (model-free) or one 2n x 2n (model-based)
+    "kf_m",  # (P,) int64: kept measurements in kf_s, kf_y
+    "kf_s",  # (P, kcap) their sample times, increasing
+    "kf_y",  # (P, kcap, n) the positions measured
+)
+
+
+def covariance_size(dof: int) -> int:
+    """Floats of one flat covariance: n blocks of 3x3 (model-free) or one 2n x 2n (model-based)."""
+    return max(9 * int(dof), 4 * int(dof) ** 2)
+
+
+def new_state(rows: int, dof: int, capacity: int) -> State:
+    P, n, kcap = int(rows), int(dof), int(capacity)
+    if kcap < 4:
+        raise ValueError(f"Kalman capacity: at least 4 entries, got {kcap}")
+    z = state.zeros
+    return State(**state.common(P, n), horizon_s=np.full(P, 2.0), applied_last=np.full(P, -1, dtype=np.int64),
+                 command_delay=z(P), kf_qc=z(P), kf_r2=z(P), kf_std0=z(P, 3), kf_newest=np.full(P, np.nan),
+                 kf_n=z(P, dtype=np.int64), kf_t=z(P, kcap), kf_z=z(P, kcap, 3 * n),
+                 kf_P=z(P, kcap, covariance_size(n)), kf_m=z(P, dtype=np.int64), kf_s=z(P, kcap), kf_y=z(P, kcap, n))
 
 
 @kernel
@@ -269,7 +306,7 @@ def scratch_size(n):
     return 6 * n + 10 * n * n
 
 
-@kernel(inline=True)
+@kernel(internal=True)  # called from several places in kalman_correct: compiled once, not inlined into each
 def propagate(z, P, t0, t1, n, model_based, qc, idt, delay, model, cmds, w):
     """z, P carried from t0 to t1 (nothing when t1 <= t0); model-based under the commands in force (see above).
 
@@ -292,7 +329,7 @@ def propagate(z, P, t0, t1, n, model_based, qc, idt, delay, model, cmds, w):
         ekf_step(z, P, n, h, qc, model, u, w[n:])
 
 
-@kernel(inline=True)
+@kernel(internal=True)  # called from several places in kalman_correct: compiled once, not inlined into each
 def update(z, P, n, model_based, y, r2, w):
     """z, P updated by the positions y."""
     if model_based == 0:
@@ -481,3 +518,55 @@ def kalman_correct(b, p, s, y, applied, model, cmds):
             _store(b, p, e, z, P)
     _publish(b, p)
     return True
+
+
+# -- the unit's row kernels (cloud_node.predictors.tick)
+
+
+@kernel(internal=True)
+def reset_row(b, p, t0, q0, qd0):
+    kalman_reset(b, p, t0, q0, qd0)
+
+
+@kernel(internal=True)
+def advance_row(b, p, t, u, model, cmds, f):
+    kalman_advance(b, p, t, model, cmds)
+
+
+@kernel(internal=True)
+def correct_row(b, p, t_sample, y, applied, model, cmds, x_s, c_s, f):
+    return kalman_correct(b, p, t_sample, y, applied, model, cmds)
+
+
+class KalmanPredictor(BuiltinPredictor):
+    """A Kalman filter fusing each measurement at its own sample time, late ones by running again over its kept
+    past: ``model=None`` a constant-acceleration model per joint, driven by white jerk; a model, an extended
+    Kalman filter on q'' = f(q, qd, u) (eq. 5) driven by white acceleration.
+
+    process_noise: the spectral density of that white noise [rad^2/s^5 or rad^2/s^3]; measurement_noise: the
+    standard deviation of a position measurement [rad]; history_s: how far back measurements are fused
+    (older ones are stale); capacity: states kept (by default enough for ``history_s`` at one per
+    ``integration_dt``); initial_std: standard deviations of the initial q, qd, qdd guesses (INITIAL_STD).
+    """
+
+    def __init__(self, name, dof, model=None, process_noise=10.0, measurement_noise=1e-4, history_s=2.0,
+                 integration_dt=1e-3, capacity=None, initial_std=INITIAL_STD):
+        std0 = np.asarray(initial_std, float)
+        if std0.shape != (3,) or not np.all(std0 > 0) or not np.all(np.isfinite(std0)):
+            raise ValueError(f"initial_std: expected 3 positive values (q, qd, qdd), got {initial_std!r}")
+        for label, v in (("process_noise", process_noise), ("measurement_noise", measurement_noise)):
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{label}: expected a positive number, got {v!r}")
+        kcap = capacity or state.history_capacity(history_s, integration_dt)
+        super().__init__(name, dof, new_state(1, dof, kcap), model, integration_dt, kcap)
+        b = self.bank
+        b.horizon_s[0] = float(history_s)
+        b.kf_qc[0] = float(process_noise)
+        b.kf_r2[0] = float(measurement_noise) ** 2
+        b.kf_std0[0] = std0
+        self.reset(0.0, np.zeros(self.dof), np.zeros(self.dof))
+
+    def advance_to(self, t: float, u) -> None:
+        """Alone, the torque u is taken as held from the row's time to t (logged as sent at the row's time): the
+        model-based filter integrates under it."""
+        self._log_and_advance(float(self.bank.t[self.index]), t, u)

@@ -20,7 +20,34 @@ from __future__ import annotations
 
 import numpy as np
 
+from cloud_node.predictors import history, state
+from cloud_node.predictors.builtin import BuiltinPredictor, per_joint
+from cloud_node.predictors.history import history_lookup, history_set_correction
+from cloud_node.predictors.integrate import advance, reset_integrator
 from delaylab.core.kernels import kernel
+
+
+State = state.unit_state(
+    __name__,  # the fields of every unit (cloud_node.predictors.state.COMMON), then:
+    *history.FIELDS,  # the correction and the past (cloud_node.predictors.history)
+    "alpha",  # (P,) e2 = e1' + alpha e1 (10)
+    "beta",  # (P,) integral weight in (13) and filter pole in (17)
+    "K",  # (P, n) K = Ka + Kb of (13)
+    "K0",  # (P, n) gain of the Sgn compensation Pi (13)-(14)
+    "e1_last",  # (P, n) e1 at the last measurement's sample time
+    "integral",  # (P, n) beta * int e2 + int e_phi: the two integrals of (13) over K
+    "Pi",  # (P, n) Pi of (14)
+    "ephi",  # (P, n) e_phi of (15)
+    "ephi_f",  # (P, n) its filtered version (17)
+    "eta",  # (P, n) eta of (16)
+)
+
+
+def new_state(rows: int, dof: int, capacity: int) -> State:
+    P, n = int(rows), int(dof)
+    own = {f: state.zeros(P) for f in ("alpha", "beta")}
+    own.update({f: state.zeros(P, n) for f in ("K", "K0", "e1_last", "integral", "Pi", "ephi", "ephi_f", "eta")})
+    return State(**state.common(P, n), **history.fields(P, n, capacity), **own)
 
 
 @kernel
@@ -66,3 +93,40 @@ def pid_reset(b, p):
     b.ephi[p] = 0.0
     b.ephi_f[p] = 0.0
     b.eta[p] = 0.0
+
+
+# -- the unit's row kernels (cloud_node.predictors.tick)
+
+
+@kernel(internal=True)
+def reset_row(b, p, t0, q0, qd0):
+    reset_integrator(b, p, t0, q0, qd0)
+    pid_reset(b, p)
+
+
+@kernel(internal=True)
+def advance_row(b, p, t, u, model, cmds, f):
+    advance(b, p, t, u, model, f)
+
+
+@kernel(internal=True)
+def correct_row(b, p, t_sample, y, applied, model, cmds, x_s, c_s, f):
+    found = history_lookup(b, p, t_sample, x_s, c_s)
+    ok = pid_correct(b, p, t_sample, y, x_s, c_s, found)
+    if ok:
+        history_set_correction(b, p)
+    return ok
+
+
+class PidPredictor(BuiltinPredictor):
+    """The paper's predictor, eqs. (11)-(17).  ``model=None`` is the paper's simulation (f = 0); a model gives
+    f = M^-1(x_hat1) (-C x_hat2 + u) (eq. 5)."""
+
+    def __init__(self, name, dof, K, K0, alpha, beta, model=None, integration_dt=1e-3, history_s=5.0,
+                 capacity=None):
+        cap = capacity or state.history_capacity(history_s, integration_dt)
+        super().__init__(name, dof, new_state(1, dof, cap), model, integration_dt, cap)
+        b = self.bank
+        b.horizon_s[0] = float(history_s)
+        b.K[0], b.K0[0] = per_joint(K, self.dof, "K"), per_joint(K0, self.dof, "K0")
+        b.alpha[0], b.beta[0] = float(alpha), float(beta)

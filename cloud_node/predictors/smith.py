@@ -18,9 +18,30 @@ import numpy as np
 
 from cloud_node.command_log import age_of, command_in_force
 from cloud_node.model import forward_dynamics
-from cloud_node.predictors.bank import CONSTANT_ACCELERATION
+from cloud_node.predictors import state
+from cloud_node.predictors.builtin import BuiltinPredictor
 from cloud_node.predictors.integrate import substeps
 from delaylab.core.kernels import kernel
+
+CONSTANT_VELOCITY, CONSTANT_ACCELERATION = 0, 1  # how the model-free predictor extrapolates (State.extrapolation)
+
+
+State = state.unit_state(
+    __name__,  # the fields of every unit (cloud_node.predictors.state.COMMON), then:
+    "extrapolation",  # (P,) int64: CONSTANT_VELOCITY or CONSTANT_ACCELERATION (model-free)
+    "y_last",  # (P, n) the newest sample [rad]
+    "v_last",  # (P, n) velocity at the newest sample: backward difference of the samples [rad/s]
+    "a_last",  # (P, n) acceleration at the newest sample: backward difference of v [rad/s^2]
+    "applied_last",  # (P,) int64: the command in force at the newest sample (-1: none)
+    "command_delay",  # (P,) the command channel's delay as estimated from it [s]
+)
+
+
+def new_state(rows: int, dof: int) -> State:
+    P, n = int(rows), int(dof)
+    return State(**state.common(P, n), extrapolation=state.zeros(P, dtype=np.int64), y_last=state.zeros(P, n),
+                 v_last=state.zeros(P, n), a_last=state.zeros(P, n), applied_last=np.full(P, -1, dtype=np.int64),
+                 command_delay=state.zeros(P))
 
 
 @kernel(inline=True)
@@ -100,3 +121,41 @@ def smith_correct(b, p, t_sample, y, applied, model, cmds, f):
         _extrapolate(b, p, max(now, t_sample))
         b.t[p] = max(now, t_sample)
     return True
+
+
+# -- the unit's row kernels (cloud_node.predictors.tick)
+
+
+@kernel(internal=True)
+def reset_row(b, p, t0, q0, qd0):
+    n = q0.shape[0]
+    b.x[p, :n] = q0
+    b.x[p, n:] = qd0
+    b.t[p] = t0
+    b.s_last[p] = np.nan
+    b.applied_last[p] = -1
+
+
+@kernel(internal=True)
+def advance_row(b, p, t, u, model, cmds, f):
+    smith_advance(b, p, t, model, cmds, f)
+
+
+@kernel(internal=True)
+def correct_row(b, p, t_sample, y, applied, model, cmds, x_s, c_s, f):
+    return smith_correct(b, p, t_sample, y, applied, model, cmds, f)
+
+
+class SmithPredictor(BuiltinPredictor):
+    """Age-aware forward prediction from the newest sample: model-free ``constant_velocity`` or
+    ``constant_acceleration`` extrapolation, or the cloud's model integrated under the torques the robot applied."""
+
+    def __init__(self, name, dof, model=None, extrapolation="constant_velocity", integration_dt=1e-3,
+                 history_s=5.0, capacity=None):
+        if extrapolation not in ("constant_velocity", "constant_acceleration"):
+            raise ValueError(f"extrapolation: expected 'constant_velocity' or 'constant_acceleration', "
+                             f"got {extrapolation!r}")
+        cap = capacity or state.history_capacity(history_s, integration_dt)
+        super().__init__(name, dof, new_state(1, dof), model, integration_dt, cap)
+        self.bank.extrapolation[0] = CONSTANT_ACCELERATION if extrapolation == "constant_acceleration" \
+            else CONSTANT_VELOCITY

@@ -44,7 +44,7 @@ from delaylab.scenario import build
 CHANNELS = ("measurement", "command")
 KINDS = (JointState, TorqueCommand)
 DELAY_KEYS = tuple(telemetry.shim_path(name, "delay") for name in CHANNELS)
-# The cumulative impairment counters the recording shows per channel, as lockstep's (runners.lockstep.IMPAIRMENTS).
+# The cumulative impairment counters the recording shows per channel, as lockstep's (runners.python_loop.IMPAIRMENTS).
 IMPAIRMENTS = ("lost", "duplicated", "reordered")
 COUNT_KEYS = tuple(tuple((c, telemetry.shim_counts_path(name, c)) for c in IMPAIRMENTS) for name in CHANNELS)
 # The loop wakes at least this often to notice a stop, a robot's end or epoch, and epoch re-announcements [s].

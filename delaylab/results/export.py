@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from delaylab.core.extras import require
 from delaylab.results.metrics import prediction_error, tracking_error
 
 DEFAULT_NAME = "run.mcap"
@@ -83,10 +84,6 @@ ROS_DISTRO = "humble"
 
 class ExportError(ValueError):
     """A folder or option that cannot be exported; the message names it."""
-
-
-class MissingExtra(RuntimeError):
-    """The MCAP writer's packages are not installed."""
 
 
 @dataclass(frozen=True)
@@ -231,12 +228,10 @@ def write_mcap(series: list[Series], out: Path, *, rate_hz: float | None = None)
     """Write ``series`` to ``out`` as a ROS 2 bag, messages in log-time order; returns the number of messages."""
     # The ros2 Writer of mcap-ros2-support registers channels without metadata, and rosbag2's profile
     # requires offered_qos_profiles on each: its CDR encoder drives mcap's own Writer instead.
-    try:
-        from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
-        from mcap_ros2._dynamic import serialize_dynamic
-    except ImportError as exc:
-        raise MissingExtra(f"writing MCAP needs the ros extra ({exc.name} is missing): "
-                           "pip install 'delaylab[ros]'") from None
+    require("ros", "writing MCAP", "mcap.writer", "mcap_ros2._dynamic")
+    from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
+    from mcap_ros2._dynamic import serialize_dynamic
+
     if rate_hz is not None and not rate_hz > 0:
         raise ExportError(f"rate_hz (--rate-hz) must be > 0, got {rate_hz}")
     rows = [published_rows(s, rate_hz) for s in series]

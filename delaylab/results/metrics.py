@@ -119,6 +119,7 @@ def compute_metrics(sc: Scenario, ts: dict, counters: dict, *, in_loop: str, sha
     m["predictors"] = {"in_loop": inloop, "shadows": list(shadows)}
     m.update(counters)
     m["sim_time_s"] = float(t[-1] + sc.physics.dt) if len(t) else 0.0
+    m["error_window_s"] = [float(sc.metrics.transient_s), m["sim_time_s"]]  # the errors' window [s]
     m["wall_time_s"] = wall_time_s
     m["steps"] = int(steps)
     m["real_time_factor"] = m["sim_time_s"] / wall_time_s if wall_time_s > 0 else None

@@ -20,13 +20,15 @@ def summary(m: dict) -> str:
     lines = [
         f"scenario {m['scenario']}  seed {m['seed']}  verdict {m['verdict'].upper()}"
         + (f" at t = {m['diverged_at_s']:.3f} s" if m["diverged_at_s"] is not None else ""),
-        f"  {'':28s}{'rms':>12s}{'max':>12s}",
+        f"  {_window(m):28s}{'rms':>12s}{'max':>12s}",
         f"  {'tracking error [rad]':28s}{fmt(m['tracking_rms']):>12s}{fmt(m['tracking_max']):>12s}",
         f"  {'prediction error [rad]':28s}{fmt(m['prediction_rms']):>12s}{fmt(m['prediction_max']):>12s}",
         f"  {'prediction error [rad/s]':28s}{fmt(m['prediction_velocity_rms']):>12s}",
         f"  convergence time {fmt(m['convergence_time_s'], ' s')}   effective delay mean {fmt(d['mean'], ' s')}"
         f" p99 {fmt(d['p99'], ' s')} max {fmt(d['max'], ' s')}",
     ]
+    if m["shadow"]:
+        lines.append("  shadow predictors (fed the same measurements, not in the loop): prediction error [rad]")
     for name, s in m["shadow"].items():
         lines.append(
             f"  shadow {name:21s}{fmt(s['prediction_rms']):>12s}{fmt(s['prediction_max']):>12s}"
@@ -45,6 +47,12 @@ def summary(m: dict) -> str:
     if "realtime" in m:
         lines.append(realtime_line(m))
     return "\n".join(lines)
+
+
+def _window(m: dict) -> str:
+    """The window the errors are measured over, from the end of the transient (metrics.transient_s)."""
+    window = m.get("error_window_s")
+    return f"after the {window[0]:g} s transient" if window else ""
 
 
 def fault_line(f: dict) -> str:

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from delaylab.runners.lockstep import _PythonLoop
+from delaylab.runners.python_loop import PythonLoop
 from delaylab.scenario import build
 from delaylab.scenario.faults import clock_faults, node_time
 
 
-class FaultLoop(_PythonLoop):
-    """:class:`_PythonLoop` with the scenario's node faults (the channel faults are the channels' own)."""
+class FaultLoop(PythonLoop):
+    """:class:`PythonLoop` with the scenario's node faults (the channel faults are the channels' own)."""
 
     def __init__(self, sc, robot, cloud, channels, times, every, XH, Q, QD, QDES, TAU_CMD, TAU, held, SAFE):
         super().__init__(robot, cloud, channels, times, every, XH, Q, QD, QDES, TAU_CMD, TAU, held)
@@ -91,11 +91,10 @@ class FaultLoop(_PythonLoop):
         for c in cloud.tick(node_time(self.clock["cloud"], "cloud", now), self.meas.deliver(now)):
             self.cmd.send(c._replace(source=source) if source else c, now)
 
-
-def receiver_counters(clouds) -> dict:
-    """Every incarnation's receiver counters, summed."""
-    total: dict = {}
-    for cloud in clouds:
-        for key, v in cloud.receiver.counters().items():
-            total[key] = total.get(key, 0) + v if isinstance(v, (int, np.integer)) else v
-    return total
+    def receiver_counters(self) -> dict:
+        """Every incarnation's receiver counters, summed."""
+        total: dict = {}
+        for cloud in self.clouds:
+            for key, v in cloud.receiver.counters().items():
+                total[key] = total.get(key, 0) + v if isinstance(v, (int, np.integer)) else v
+        return total

@@ -24,17 +24,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from delaylab.results.divergence import check_block
+from delaylab.core import kernels
 from delaylab.results.metrics import compute_metrics
 from delaylab.runners import rollout
+from delaylab.runners.faults import FaultLoop
+from delaylab.runners.python_loop import CHANNELS, IMPAIRMENTS, PythonLoop
 from delaylab.scenario import Scenario, ScenarioError, build
 
 # The divergence check runs after every CHECK_EVERY + 1 steps, on the rows recorded since the last one.
 CHECK_EVERY = 50
-# Cumulative impairment counters per channel, sampled at every divergence check (20 Hz at 1 kHz): the
-# timeseries' shim_<counter>_<channel>_counts and the recording's shim/<channel>_counts/<counter>.
-IMPAIRMENTS = ("lost", "duplicated", "reordered")
-CHANNELS = ("measurement", "command")
 
 
 @dataclass
@@ -94,6 +92,9 @@ def run(sc: Scenario) -> RunResult:
     QDH = {name: x[:, n:] for name, x in XH.items()}
 
     initial = build.initial_predictions(sc, n) if sc.cloud.initialise == "scenario" else None
+    # The run's wall time is the simulation's: without the kernels' one-time compile, wherever it happens, nor
+    # the compiled loop's load from numba's cache.
+    compiling0 = kernels.compile_seconds()
     wall0 = time.perf_counter()
     start = robot.start(0.0, q0, qd0)
     cloud.start(0.0, initial)
@@ -104,10 +105,10 @@ def run(sc: Scenario) -> RunResult:
     gc.disable()
     try:
         if engine == "compiled":
+            compiling = kernels.compile_seconds()
             fast = rollout.Rollout(plant, robot, cloud, *channels, t, every,
                                    rollout.Rows(Q, QD, QDES, TAU_CMD, TAU, XH3, held))
-            # Compiling (or loading the compiled code from numba's cache) is a one-time cost of the process.
-            wall0 += fast.compile_s
+            wall0 += fast.compile_s - (kernels.compile_seconds() - compiling)  # the load from the cache
             k, diverged_step, retired_step = fast.run(block, limit)
             for i, step in enumerate(retired_step.tolist()):
                 if step >= 0:
@@ -127,12 +128,10 @@ def run(sc: Scenario) -> RunResult:
                 channels[0].send(m, m.t_send)
             args = (channels, t.tolist(), every, XH, Q, QD, QDES, TAU_CMD, TAU, held)
             if sc.faults:
-                from delaylab.runners.faults import FaultLoop  # it builds on _PythonLoop, defined below
-
                 SAFE = np.zeros(steps)
                 loop = FaultLoop(sc, robot, cloud, *args, SAFE)
             else:
-                loop = _PythonLoop(robot, cloud, *args)
+                loop = PythonLoop(robot, cloud, *args)
             k, diverged_step, counts = loop.run(steps, block, limit, XH3)
             cloud = loop.cloud
             stats = {name: c.stats() for name, c in zip(CHANNELS, channels)}
@@ -147,7 +146,7 @@ def run(sc: Scenario) -> RunResult:
     if has.any():
         Y[:end][has] = meas_q[held[:end][has]]
         Y_T[:end][has] = meas_t[held[:end][has]]
-    wall = time.perf_counter() - wall0
+    wall = time.perf_counter() - wall0 - (kernels.compile_seconds() - compiling0)
 
     if diverged_at is None:
         end = steps
@@ -165,120 +164,14 @@ def run(sc: Scenario) -> RunResult:
         ts[f"shim_t_{name}_counts"] = rows[:, 0]
         for i, c in enumerate(IMPAIRMENTS):
             ts[f"shim_{c}_{name}_counts"] = rows[:, 1 + i]
+    receiver = cloud.receiver.counters() if engine == "compiled" else loop.receiver_counters()
     if sc.faults:
-        from delaylab.runners.faults import receiver_counters
-
         ts["watchdog_safe"] = SAFE[:end]
-        counters = {"channels": stats, "receiver": receiver_counters(loop.clouds), "robot": robot.counters()}
-    else:
-        counters = {"channels": stats, "receiver": cloud.receiver.counters(), "robot": robot.counters()}
+    counters = {"channels": stats, "receiver": receiver, "robot": robot.counters()}
     metrics = compute_metrics(sc, ts, counters, in_loop=cloud.predictor.name, shadows=[p.name for p in cloud.shadows],
                               retired=cloud.retired, diverged_at=diverged_at, wall_time_s=wall, steps=end)
     metrics["engine"] = engine
     return RunResult(metrics, ts, plant, cloud)
-
-
-class _PythonLoop:
-    """The python engine's steps: the nodes' own ticks through the live channels."""
-
-    def __init__(self, robot, cloud, channels, times, every, XH, Q, QD, QDES, TAU_CMD, TAU, held):
-        self.robot, self.times, self.every = robot, times, every
-        self.meas, self.cmd = channels
-        self.XH, self.Q, self.QD, self.QDES, self.TAU_CMD, self.TAU, self.held = XH, Q, QD, QDES, TAU_CMD, TAU, held
-        # The measurements the cloud held, by index (their seq), for the Y rows.
-        self._held_t, self._held_q = {}, {}
-        self.bind_cloud(cloud)
-
-    def bind_cloud(self, cloud) -> None:
-        """Record this cloud node's rows from now on."""
-        self.cloud = cloud
-        # A built-in predictor's [q_hat; qd_hat] is a view of its bank row; any other is read through the protocol.
-        self.rows = [(self.XH[p.name], p.x) for p in cloud.builtin]
-        self.others = [(self.XH[p.name], p) for p in cloud.others]
-        self._last = None
-
-    @property
-    def held_t(self) -> np.ndarray:
-        return self._lookup(self._held_t)
-
-    @property
-    def held_q(self) -> np.ndarray:
-        return self._lookup(self._held_q)
-
-    @staticmethod
-    def _lookup(by_seq: dict) -> np.ndarray:
-        if not by_seq:
-            return np.zeros((0,))
-        n = max(by_seq) + 1
-        first = next(iter(by_seq.values()))
-        out = np.zeros((n, *np.shape(first)))
-        for seq, v in by_seq.items():
-            out[seq] = v
-        return out
-
-    def run(self, steps: int, block: int, limit: float, x_hat: np.ndarray):
-        """Every step in blocks, each followed by check_block, as the rollout does: (last step run, step diverged
-        or -1, the impairment counts sampled after every full block)."""
-        cloud, times = self.cloud, self.times
-        watching = np.ones(len(cloud.predictors), dtype=np.int64)
-        retired_step = np.full(len(watching), -1, dtype=np.int64)
-        counts = {name: [] for name in CHANNELS}
-        for lo in range(0, steps, block):
-            hi = min(lo + block, steps)
-            k = self.run_block(lo, hi)
-            if hi - lo == block:
-                for name, c in zip(CHANNELS, (self.meas, self.cmd)):
-                    counts[name].append((times[k], *(getattr(c, x) for x in IMPAIRMENTS)))
-            judged = self.judged(x_hat, lo, hi)
-            diverged = check_block(self.Q, self.QD, judged, watching, lo, hi, limit, retired_step)
-            cloud = self.cloud  # a fault may have replaced it
-            for i, step in enumerate(retired_step.tolist()):
-                if step >= 0 and cloud.predictors[i].name not in cloud.retired:
-                    cloud.retire(cloud.predictors[i].name, times[step])
-            if diverged >= 0:
-                return k, diverged, counts
-        return steps - 1, -1, counts
-
-    def judged(self, x_hat: np.ndarray, lo: int, hi: int) -> np.ndarray:
-        """The predictions the divergence rule judges for steps lo..hi-1: all of them."""
-        return x_hat
-
-    def record_cloud(self, k: int) -> None:
-        """Row k of what the cloud holds: reference, command, the held measurement and every prediction."""
-        cloud = self.cloud
-        self.QDES[k] = cloud.q_d
-        self.TAU_CMD[k] = cloud.u
-        m = cloud.receiver.held
-        if m is not self._last and m is not None:
-            self._last = m
-            self._held_t[m.seq], self._held_q[m.seq] = m.t_sample, m.q
-        self.held[k] = -1 if m is None else m.seq
-        for xh, x in self.rows:
-            xh[k] = x
-        for xh, p in self.others:
-            n = len(xh[k]) // 2
-            xh[k, :n] = p.q_hat
-            xh[k, n:] = p.qd_hat
-
-    def run_block(self, lo: int, hi: int) -> int:
-        robot, cloud, times, every = self.robot, self.cloud, self.times, self.every
-        meas_send, meas_deliver, cmd_send, cmd_deliver = self.meas.send, self.meas.deliver, self.cmd.send, \
-            self.cmd.deliver
-        cloud_tick, robot_tick, record_cloud = cloud.tick, robot.tick, self.record_cloud
-        qpos, qvel = robot.plant.q, robot.plant.qd
-        Q, QD, TAU = self.Q, self.QD, self.TAU
-        k = lo - 1
-        for k, now in enumerate(times[lo:hi], lo):
-            if k % every == 0:
-                for c in cloud_tick(now, meas_deliver(now)):
-                    cmd_send(c, now)
-            Q[k] = qpos
-            QD[k] = qvel
-            record_cloud(k)
-            for m in robot_tick(now, cmd_deliver(now)):
-                meas_send(m, m.t_send)
-            TAU[k] = robot.tau_applied
-        return k
 
 
 def warm_up(sc: Scenario) -> None:

@@ -23,8 +23,8 @@ import numpy as np
 from cloud_node.command_log import CommandLog, log_command
 from cloud_node.controllers import TrackingController, tracking_command
 from cloud_node.model import CloudModel
-from cloud_node.predictors import BuiltinPredictor, PredictorBank
-from cloud_node.predictors.tick import advance_all, correct_all, measurements_resume, start_all_from
+from cloud_node.predictors import BuiltinPredictor
+from cloud_node.predictors.tick import measurements_resume, predict
 from cloud_node.receiver import ReceiverState, close_batch, offer
 from cloud_node.trajectory import Trajectory, TrajectorySpec, desired
 from delaylab.core import kernels
@@ -102,7 +102,8 @@ class Rows(NamedTuple):
 
 
 class Cloud(NamedTuple):
-    bank: tuple
+    units: tuple  # CloudNode.units: one state per predictor kind
+    x: np.ndarray  # (predictors, 2n) every predictor's [q_hat; qd_hat], gathered from the units after each tick
     active: np.ndarray
     model: tuple
     receiver: tuple
@@ -147,50 +148,49 @@ if kernels.numba is not None:
                 return hi - 1, diverged
         return steps - 1, -1
 
-    @kernels.kernel(inline=True)
+    @kernels.kernel(inline=True)  # one caller: inlined, its arguments are not passed twice
     def run_steps(lo, hi, loop_, wire_, rows_, cloud_, robot_):
         """Steps lo..hi-1 of lockstep.run's loop: CloudNode.tick when the cloud is due, the rows, RobotNode.tick."""
         lp, w, r, c = Loop(*loop_), Wire(*wire_), Rows(*rows_), Cloud(*cloud_)
         controller_model = CloudModel(*c.controller_model)
-        bank, model, rec, traj = PredictorBank(*c.bank), CloudModel(*c.model), ReceiverState(*c.receiver), \
-            TrajectorySpec(*c.trajectory)
+        rec, traj = ReceiverState(*c.receiver), TrajectorySpec(*c.trajectory)
         robot = RobotState(*robot_)
         n = lp.qpos.shape[0]
-        P = bank.kind.shape[0]
-        f, x_s, c_s = np.empty(n), np.empty(2 * n), np.empty(2 * n)
+        P = c.x.shape[0]
         u = c.u
         count = w.count
-        commands = CommandLog(w.cmd_t, w.cmd_tau, count[CMD_SENT:CMD_SENT + 1])
+        commands = (w.cmd_t, w.cmd_tau, count[CMD_SENT:CMD_SENT + 1])  # a CommandLog, plain (predict's)
+        log = CommandLog(*commands)
+        none = np.zeros(n)
         for k in range(lo, hi):
             now = lp.times[k]
             if k % lp.every == 0:  # CloudNode.tick
                 tick = k // lp.every
-                advance_all(bank, c.active, now, u, model, commands, f)
                 new = -1
                 for i in range(w.m_ptr[tick], w.m_ptr[tick + 1]):
                     m = w.m_index[i]
                     if offer(rec, m, w.meas_t[m], _finite(w.meas_q[m])):
                         new = m
-                if new >= 0:
+                fresh, restart, t_sample, y, applied = new >= 0, False, 0.0, none, -1
+                if fresh:
                     close_batch(rec)
                     held_t = w.meas_t[count[HELD]] if count[HELD] >= 0 else np.nan
                     count[HELD] = new
-                    if count[AWAITING] != 0 or measurements_resume(held_t, w.meas_t[new], c.resync_gap_s):
-                        start_all_from(bank, w.meas_t[new], w.meas_q[new], now, model, commands, f)
-                        count[AWAITING] = 0
-                    correct_all(bank, c.active, w.meas_t[new], w.meas_q[new], w.meas_applied[new], model, commands,
-                                x_s, c_s, f)
+                    t_sample, y, applied = w.meas_t[new], w.meas_q[new], w.meas_applied[new]
+                    restart = count[AWAITING] != 0 or measurements_resume(held_t, t_sample, c.resync_gap_s)
+                    count[AWAITING] = 0
+                predict(c.units, c.active, now, u, fresh, restart, t_sample, y, applied, c.model, commands, c.x)
                 desired(traj, now, c.desired)
                 if count[AWAITING] == 0:
-                    tracking_command(c.Ku, c.alpha, c.desired, bank.x[0], controller_model, c.feedforward, u)
-                log_command(commands, now, u)
+                    tracking_command(c.Ku, c.alpha, c.desired, c.x[0], controller_model, c.feedforward, u)
+                log_command(log, now, u)
             r.q[k] = lp.qpos
             r.qd[k] = lp.qvel
             r.q_desired[k] = c.desired[:n]
             r.tau_cmd[k] = u
             r.held[k] = count[HELD]
             for p in range(P):
-                r.x_hat[p, k] = bank.x[p]
+                r.x_hat[p, k] = c.x[p]
             # RobotNode.tick
             newest = -1
             for i in range(w.c_ptr[k], w.c_ptr[k + 1]):
@@ -237,7 +237,8 @@ class Rollout:
         loop = Loop(times, every, pe, plant.dt, plant.env_sine, np.array([fn, model, data], dtype=np.int64),
                     plant.q, plant.qd, plant.tau_input, plant._qfrc)
         ctl = cloud.controller
-        self.cloud_ = Cloud(cloud._bank_raw, cloud.active, cloud.model, cloud.receiver._raw, ctl.Ku, ctl.alpha,
+        x = np.zeros((len(cloud.builtin), 2 * n))
+        self.cloud_ = Cloud(cloud.units, x, cloud.active, cloud.model, cloud.receiver._raw, ctl.Ku, ctl.alpha,
                             ctl.model is not None, ctl._model, cloud.trajectory._raw, cloud._desired, cloud.u.copy(),
                             cloud.resync_gap_s)
         self.robot, self.cloud, self.wire, self.rows, self.every = robot, cloud, wire, rows, every

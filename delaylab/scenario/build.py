@@ -13,15 +13,8 @@ import numpy as np
 from cloud_node.controllers import TrackingController
 from cloud_node.model import MODELS, MujocoArm
 from cloud_node.node import CloudNode
-from cloud_node.predictors import (
-    DelayedOutput,
-    HighGainPredictor,
-    KalmanPredictor,
-    PidPredictor,
-    SmithPredictor,
-    history_capacity,
-    per_joint,
-)
+from cloud_node.predictors import history_capacity, per_joint
+from cloud_node.predictors.registry import predictor_class
 from cloud_node.receiver import MeasurementReceiver
 from cloud_node.trajectory import MultiSine, Sinusoid, Step
 from delaylab.core import kernels
@@ -135,24 +128,24 @@ def make_predictor(spec, dof: int, sc: Scenario, field: str):
     if spec.kind == "custom":
         return make_instance(spec.class_, spec.params, field, PREDICTOR_METHODS, PREDICTOR_ATTRIBUTES,
                              name=spec.name, dof=dof, model=_model_if_it_fits(sc, dof))
+    cls = predictor_class(spec.kind)
     try:
         if spec.kind == "delayed_output":
-            return DelayedOutput(spec.name, dof)
+            return cls(spec.name, dof)
         model = cloud_model(sc, dof) if spec.f == "model_based" else None
         if spec.kind == "smith":
-            return SmithPredictor(spec.name, dof, model, spec.extrapolation, spec.integration_dt)
+            return cls(spec.name, dof, model, spec.extrapolation, spec.integration_dt)
         # One history entry per cloud tick (the cloud never ticks faster than its rate); a history longer than
         # the run never holds more than the run's ticks.
         cap = history_capacity(min(spec.history_s, sc.duration_s), 1.0 / sc.cloud.rate_hz)
         if spec.kind == "kalman":  # its kept states and measurements: the same one per cloud tick
-            return KalmanPredictor(spec.name, dof, model, spec.process_noise, spec.measurement_noise, spec.history_s,
-                                   spec.integration_dt, cap)
+            return cls(spec.name, dof, model, spec.process_noise, spec.measurement_noise, spec.history_s,
+                       spec.integration_dt, cap)
         if spec.kind == "pid":
             K = per_joint(spec.Ka, dof, f"{field}.Ka") + per_joint(spec.Kb, dof, f"{field}.Kb")
-            return PidPredictor(spec.name, dof, K, spec.K0, spec.alpha, spec.beta, model, spec.integration_dt,
-                                spec.history_s, cap)
-        return HighGainPredictor(spec.name, dof, spec.K_prime, spec.injection, model, spec.integration_dt,
-                                 spec.history_s, cap)
+            return cls(spec.name, dof, K, spec.K0, spec.alpha, spec.beta, model, spec.integration_dt,
+                       spec.history_s, cap)
+        return cls(spec.name, dof, spec.K_prime, spec.injection, model, spec.integration_dt, spec.history_s, cap)
     except ValueError as exc:
         raise ScenarioError(f"{field}.{exc}") from None
 

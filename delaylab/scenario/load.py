@@ -13,6 +13,8 @@ import yaml
 from pydantic import ValidationError
 
 from delaylab.scenario.schema import Scenario, ScenarioError
+from delaylab.scenario.suggest import unknown_fields
+from delaylab.scenario.values import read_value, yaml_error
 
 # The discriminator of the schema's tagged unions (predictor, trajectory, delay, loss).
 UNION_TAG = "kind"
@@ -52,11 +54,16 @@ def user_path(loc: tuple, data: Any) -> list:
 
 def _format_error(err: ValidationError, data: Any) -> str:
     lines = []
-    for e in err.errors():
-        loc = ".".join(str(x) for x in user_path(e["loc"], data))
-        msg = e["msg"].removeprefix("Value error, ")  # pydantic's prefix for the schema's own checks
+    errors = err.errors()
+    typed = [".".join(str(x) for x in user_path(e["loc"], data)) for e in errors]
+    unknown = unknown_fields(Scenario, [(e["loc"], t) for e, t in zip(errors, typed) if e["type"] == "extra_forbidden"])
+    for e, loc in zip(errors, typed):
         if e["type"] == "extra_forbidden":
-            msg = "unknown field"
+            line = unknown.get(loc) or unknown.get(loc.rpartition(".")[0] or "<scenario>")
+            if line and line not in lines:
+                lines.append(line)
+            continue
+        msg = e["msg"].removeprefix("Value error, ")  # pydantic's prefix for the schema's own checks
         got = e.get("input")
         # The schema's own checks already say what they got.
         quiet = e["type"] in ("extra_forbidden", "missing") or isinstance(got, dict) or ", got " in msg
@@ -68,7 +75,8 @@ def _format_error(err: ValidationError, data: Any) -> str:
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
-    """'a.b.0.c=1.5' -> (['a', 'b', '0', 'c'], 1.5); the value is read as YAML."""
+    """'a.b.0.c=1.5' -> (['a', 'b', '0', 'c'], 1.5); the value is read as YAML 1.2 reads it
+    (delaylab.scenario.values: ``4:6`` and ``on`` stay strings, ``1e3`` is a number)."""
     if "=" not in text:
         raise ScenarioError(f"--set {text!r}: expected path.to.field=value")
     key, raw = text.split("=", 1)
@@ -76,9 +84,10 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     if not key.strip() or any(not p for p in path):
         raise ScenarioError(f"--set {text!r}: empty field name")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = read_value(raw) if raw.strip() else ""
     except yaml.YAMLError as exc:
-        raise ScenarioError(f"--set {key}: value is not valid YAML: {exc}") from None
+        raise ScenarioError(f"--set {key}: {raw.strip()!r} is not a YAML value ({yaml_error(exc)}); quote a "
+                            "value with spaces or brackets for the shell: --set 'a.b={kind: constant}'") from None
     return path, value
 
 
@@ -171,7 +180,9 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML: {exc}") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)
+        raise ScenarioError(f"{where}: not valid YAML: {yaml_error(exc, where=False)}") from None
     # An empty file is more often a wrong or unsaved file than a wish for every default: `{}` says the latter.
     if data is None:
         raise ScenarioError(f"{path}: the file is empty (or only comments); a scenario is a mapping of fields, "

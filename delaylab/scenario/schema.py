@@ -93,9 +93,10 @@ Trajectory = Annotated[Union[SinusoidTrajectory, MultiSineTrajectory, StepTrajec
 
 class Lockstep(_Strict):
     # How `delaylab run` executes the loop.  python: the node code itself (RobotNode.tick, CloudNode.tick), the
-    # reference.  compiled: the same arithmetic compiled with numba (delaylab/compiled.py), about 3x faster;
-    # bit-identical with 2 joints on OpenBLAS's AVX-512 kernels, equal to rounding otherwise (tested).  auto:
-    # compiled where numba imports and MuJoCo's C library can be called.  metrics.json's `engine` says which ran.
+    # reference.  compiled: the same kernels called from one compiled loop (delaylab/runners/rollout.py), several
+    # times faster (docs/PERFORMANCE.md) and bit for bit the same (tests/test_engines.py).  auto: compiled
+    # where numba imports, MuJoCo's C library can be called and every predictor has kernels.  metrics.json's
+    # `engine` says which ran.
     engine: Literal["auto", "python", "compiled"] = "auto"
 
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from delaylab.core.extras import require
 from delaylab.runners import lockstep
 
 
@@ -165,6 +166,7 @@ def _submitter(engine: Engine, n_jobs: int):
     ``close`` waits for the running jobs; ``stop`` ends them now (Ctrl-C).
     """
     if engine.scheduler:
+        require("dask", f"a sweep on a Dask cluster (--scheduler {engine.scheduler})", "distributed")
         from distributed import Client
         from distributed import as_completed as dask_completed
 

@@ -24,6 +24,7 @@ import yaml
 from delaylab import scenario as scenario_mod
 from delaylab.runners import lockstep
 from delaylab.scenario import Scenario, ScenarioError
+from delaylab.scenario.values import read_value, yaml_error
 from delaylab.studies import batch
 
 DEFAULT_HEATMAP_METRICS = ("tracking_rms", "prediction_rms", "diverged")
@@ -42,16 +43,25 @@ class Sweep:
 
 
 def parse_grid(items: list[str]) -> list[tuple[str, list]]:
-    """['a.b=1,2,3'] -> [('a.b', [1, 2, 3])]; each value is read as YAML."""
+    """['a.b=1,2,3'] or ['a.b=[1, 2, 3]'] -> [('a.b', [1, 2, 3])]; each value is read as YAML 1.2 reads it
+    (delaylab.scenario.values: ``4:6`` is a string, not base-60 246).  The bracketed form takes values that
+    hold commas themselves: ``net.delay=[{kind: constant, value: 0.03}, {kind: constant, value: 0.06}]``."""
     grid = []
     for item in items:
         if "=" not in item:
-            raise ScenarioError(f"--grid {item!r}: expected field=v1,v2,...")
-        key, raw = item.split("=", 1)
-        values = [yaml.safe_load(v) for v in raw.split(",") if v.strip()]
-        if not key.strip() or not values:
+            raise ScenarioError(f"--grid {item!r}: expected field=v1,v2,... or field=[v1, v2, ...]")
+        key, raw = (part.strip() for part in item.split("=", 1))
+        try:
+            if raw.startswith("["):
+                values = read_value(raw)
+            else:
+                values = [read_value(v) for v in raw.split(",") if v.strip()]
+        except yaml.YAMLError as exc:
+            raise ScenarioError(f"--grid {key}: {raw!r} is not a list of YAML values ({yaml_error(exc)}); write "
+                                f"{key}=1,2,3 or {key}='[1, 2, 3]'") from None
+        if not key or not isinstance(values, list) or not values:
             raise ScenarioError(f"--grid {item!r}: needs a field and at least one value")
-        grid.append((key.strip(), values))
+        grid.append((key, values))
     return grid
 
 
@@ -152,7 +162,11 @@ def run_sweep(scenario: str | Path | Scenario, grid_items: list, *, seeds: int, 
     runs = plan(grid, [base.seed + i for i in range(seeds)])
     data = base.model_dump(mode="json", exclude={"source_dir"})
     for r in runs:  # fail fast on a bad grid value, before any worker starts
-        scenario_mod.from_dict(data, _overrides(r), base.source_dir)
+        try:
+            scenario_mod.from_dict(data, _overrides(r), base.source_dir)
+        except ScenarioError as exc:
+            axes = ", ".join(f"{k}={v!r}" for k, v in r["params"].items())
+            raise ScenarioError(f"--grid: the run with {axes} is not a valid scenario: {exc}") from None
     out.mkdir(parents=True, exist_ok=True)
     todo = [batch.Job(r["key"], (data, base.source_dir, r)) for r in runs]
     engine, log = batch.Engine(jobs, scheduler), out / "results.jsonl"
