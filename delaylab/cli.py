@@ -13,8 +13,9 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from delaylab.core.extras import MissingExtra
-from delaylab.results.exits import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, run_exit_code
+from delaylab.results.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, run_exit_code
 from delaylab.results.exits import HELP as EXIT_HELP
+from delaylab.runners.plugin_errors import PluginFailed
 from delaylab.scenario import ScenarioError
 
 SET_HELP = "override a scenario field after the YAML is loaded, value read as YAML, e.g. " \
@@ -134,6 +135,8 @@ def cmd_run(args) -> int:
     sc = scenario.load(args.scenario, args.overrides)
     out = Path(args.out) if args.out else Path("runs") / sc.name
     metrics, wrote, _ = run_and_write(sc, out, recording=not args.no_recording, viewer=args.viewer)
+    if metrics.get("plugin_error"):  # an error: said on stderr, --quiet or not
+        print(f"delaylab: {metrics['plugin_error']['message']}", file=sys.stderr)
     if not args.quiet:
         print(summary(metrics))
         print(f"  wrote {', '.join(str(w) for w in wrote)}" if not sc.fleet else
@@ -268,6 +271,9 @@ def main(argv=None) -> int:
     except (ScenarioError, MissingExtra) as exc:
         print(f"delaylab: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except PluginFailed as exc:
+        print(f"delaylab: {exc} (before the first step: nothing written)", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("delaylab: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

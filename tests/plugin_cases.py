@@ -56,3 +56,27 @@ class Zero:
 
     def command(self, t, q_d, qd_d, qdd_d, q_hat, qd_hat):
         return np.zeros(self.dof)
+
+
+class FailsLater(HoldLast):
+    """Raises in ``correct`` from t = 1.5 s on, through a helper of its own."""
+
+    def correct(self, t, t_sample, y):
+        if t >= 1.5:
+            self._check(y)
+        super().correct(t, t_sample, y)
+
+    def _check(self, y):
+        raise ValueError(f"y has {len(y)} joints, expected 7")
+
+
+class FailsAtReset(HoldLast):
+    def reset(self, t0, q_hat0, qd_hat0):
+        raise RuntimeError("no calibration file")
+
+
+class ControllerFailsLater(Zero):
+    def command(self, t, q_d, qd_d, qdd_d, q_hat, qd_hat):
+        if t >= 0.5:
+            return {}["gain"]
+        return super().command(t, q_d, qd_d, qdd_d, q_hat, qd_hat)

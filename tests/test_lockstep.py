@@ -1,12 +1,14 @@
 """The lockstep runner end to end: determinism, metrics, verdicts and exit codes."""
 
 import json
+import re
 
 import numpy as np
 import pytest
 
 from delaylab import scenario
 from delaylab.cli import main
+from delaylab.results.summary import summary
 from delaylab.runners import lockstep
 
 SHORT = ["duration_s=4", "metrics.transient_s=2"]
@@ -60,6 +62,14 @@ def test_divergence_is_a_verdict_not_a_traceback(paper_yaml):
     assert 0 < m["diverged_at_s"] < 4
     assert len(r.timeseries["t"]) == m["steps"] < 4000
     json.dumps(m, allow_nan=False)
+    # What left the limit, checked against the rows: the first watched value over it at that step.
+    quantity, joint, value = re.match(r"(\w+) joint (\d) = (\S+) rad", m["diverged_quantity"]).groups()
+    k = int(np.searchsorted(r.timeseries["t"], m["diverged_at_s"] - 1e-9))
+    row = r.timeseries[quantity][k]
+    assert abs(row[int(joint) - 1]) > 100 and float(value) == pytest.approx(row[int(joint) - 1], rel=1e-5)
+    shown = summary(m)
+    assert f"what left its limit at t = {m['diverged_at_s']:.3f} s: {m['diverged_quantity']}" in shown
+    assert "`delaylab analyze SCENARIO`" in shown and "docs/FINDINGS.md" in shown
 
 
 def test_shadow_sees_the_same_measurements(paper_yaml):

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -108,3 +109,35 @@ def test_a_plugin_in_a_sweep_on_a_dask_cluster(tmp_path, root, monkeypatch):
     local = delaylab.sweep(root / "scenarios" / "paper.yaml", grid, overrides=overrides, jobs=1, out=tmp_path / "local")
     assert [r["shadow.mine.prediction_rms"] for r in rows] == [r["shadow.mine.prediction_rms"] for r in local]
     assert all(r["shadow.mine.prediction_rms"] > 0 for r in rows)
+
+
+@pytest.mark.parametrize("sets, pattern", [
+    # correct runs at the first tick with a new measurement from 1.5 s on
+    ([shadow("FailsLater")], r"delaylab: predictor 'mine' \(`plugin_cases:FailsLater`\) raised ValueError at "
+                             r"t = (1\.5\d\d) s in `correct`: y has 2 joints, expected 7$"),
+    (["controller={kind: custom, class: 'plugin_cases:ControllerFailsLater'}"],
+     r"delaylab: controller \(`plugin_cases:ControllerFailsLater`\) raised KeyError at t = (0\.500) s in "
+     r"`command`: 'gain'$"),
+])
+def test_a_plugin_that_raises_mid_run_is_named_and_the_rows_before_are_written(paper_yaml, tmp_path, capsys, sets,
+                                                                              pattern):
+    code = main(["run", str(paper_yaml), "--out", str(tmp_path), "--no-recording", "--quiet",
+                 *(f"--set={s}" for s in [*SHORT, *sets])])
+    err = capsys.readouterr().err.strip()
+    found = re.fullmatch(pattern, err)
+    assert code == 1 and found, err
+    t_fail = float(found.group(1))
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["verdict"] == "plugin_error" and f"delaylab: {m['plugin_error']['message']}" == err
+    ts = np.load(tmp_path / "timeseries.npz")
+    # Every step before the one it raised in (1 ms steps), and none after.
+    assert len(ts["t"]) == round(t_fail / 1e-3) and ts["t"][-1] < t_fail
+    assert np.isfinite(ts["q"]).all()
+
+
+def test_a_plugin_that_raises_at_reset_exits_1_with_its_name(paper_yaml, tmp_path, capsys):
+    code = main(["run", str(paper_yaml), "--out", str(tmp_path / "o"), "--no-recording",
+                 *(f"--set={s}" for s in [*SHORT, shadow("FailsAtReset")])])
+    err = capsys.readouterr().err
+    assert code == 1 and "predictor 'mine' (`plugin_cases:FailsAtReset`) raised RuntimeError at t = 0.000 s in " \
+                         "`reset`: no calibration file (before the first step: nothing written)" in err

@@ -14,7 +14,7 @@ is where they can disturb each other (CPU, the transport, the GIL).
 
 from __future__ import annotations
 
-VERDICT_ORDER = ("ok", "expectations_failed", "no_data", "unsafe", "diverged", "missing")  # best to worst
+VERDICT_ORDER = ("ok", "expectations_failed", "no_data", "unsafe", "diverged", "plugin_error", "missing")  # best to worst
 WORST_OF = ("tracking_rms", "tracking_max", "prediction_rms", "prediction_velocity_rms", "convergence_time_s")
 
 

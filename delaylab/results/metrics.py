@@ -87,11 +87,12 @@ def safety(sc: Scenario, counters: dict, sim_time_s: float, lost_before_shim: in
 
 
 def compute_metrics(sc: Scenario, ts: dict, counters: dict, *, in_loop: str, shadows: list[str], retired: dict,
-                    diverged_at, wall_time_s, steps, lost_before_shim: int = 0) -> dict:
+                    diverged_at, wall_time_s, steps, lost_before_shim: int = 0, plugin_error: dict | None = None) -> dict:
     """metrics.json of a run from its time series (``q_hat_<name>`` per predictor) and counters.
 
     ``retired`` maps a shadow that diverged to the time it was retired; ``lost_before_shim``: commands a
-    real-time cloud published that never reached the shim.
+    real-time cloud published that never reached the shim; ``plugin_error``: the user's class that raised
+    mid-run and ended it (runners/plugin_errors.py).
     """
     t = ts["t"]
     window = t >= sc.metrics.transient_s
@@ -105,10 +106,13 @@ def compute_metrics(sc: Scenario, ts: dict, counters: dict, *, in_loop: str, sha
         "seed": sc.seed,
         "verdict": None,  # judged last, from the figures below
         "diverged_at_s": diverged_at,
+        **({"plugin_error": plugin_error} if plugin_error else {}),
         "tracking_rms": rms,
         "tracking_rms_per_joint": per,
         "tracking_max": _max(track[window]),
     }
+    if diverged_at is not None:
+        m["diverged_quantity"] = divergence_cause(ts, inloop, diverged_at, sc.metrics.divergence_limit)
     m.update(prediction_metrics(t, ts, inloop, window, band))
     m["effective_delay"] = delay_stats(ts["effective_delay"])
     m["shadow"] = {}
@@ -129,6 +133,30 @@ def compute_metrics(sc: Scenario, ts: dict, counters: dict, *, in_loop: str, sha
     m["expectations"] = check_expectations(sc, m)
     m["verdict"] = verdict(m)
     return m
+
+
+DIVERGENCE_WATCHED = (("q", "rad"), ("qd", "rad/s"), ("q_hat_{}", "rad"), ("qd_hat_{}", "rad/s"))
+
+
+def divergence_cause(ts: dict, in_loop: str, t_at: float, limit: float) -> str | None:
+    """What left the divergence limit at ``t_at`` (results/divergence.py's rule): the first of the arm's q, qd
+    and the in-loop prediction that is over ``limit`` or not finite there, as ``"qd joint 2 = 153.2 rad/s, over
+    metrics.divergence_limit = 100"``;
+    None when the rows do not show it (a real-time run's robot may have judged a sample between rows)."""
+    t = ts["t"]
+    k = min(int(np.searchsorted(t, t_at - 1e-9)), len(t) - 1)
+    if k < 0:
+        return None
+    for key, unit in DIVERGENCE_WATCHED:
+        name = key.format(in_loop)
+        if name not in ts:
+            continue
+        row = np.asarray(ts[name][k], dtype=float)
+        over = np.flatnonzero(~(np.abs(row) <= limit))
+        if len(over):
+            j = int(over[0])
+            return f"{name} joint {j + 1} = {row[j]:.6g} {unit}, over metrics.divergence_limit = {limit:g}"
+    return None
 
 
 def recovery_time(t: np.ndarray, err: np.ndarray, start: float, band: float, hold: float) -> float | None:
@@ -200,8 +228,10 @@ def fault_metrics(sc: Scenario, ts: dict, in_loop: str, counters: dict) -> list[
 
 
 def verdict(m: dict) -> str:
-    """diverged, else unsafe (in safe mode for more than metrics.max_safe_fraction of the run), else no_data (no
+    """plugin_error (a user's class raised mid-run), else diverged, else unsafe (in safe mode for more than metrics.max_safe_fraction of the run), else no_data (no
     finite post-transient row to judge the run by), else expectations_failed, else ok."""
+    if m.get("plugin_error"):
+        return "plugin_error"
     if m["diverged_at_s"] is not None:
         return "diverged"
     fraction = m["safety"]["safe_mode_fraction"]

@@ -27,6 +27,7 @@ def summary(m: dict) -> str:
         f"  convergence time {fmt(m['convergence_time_s'], ' s')}   effective delay mean {fmt(d['mean'], ' s')}"
         f" p99 {fmt(d['p99'], ' s')} max {fmt(d['max'], ' s')}",
     ]
+    lines += ended_early(m)
     if m["shadow"]:
         lines.append("  shadow predictors (fed the same measurements, not in the loop): prediction error [rad]")
     for name, s in m["shadow"].items():
@@ -47,6 +48,19 @@ def summary(m: dict) -> str:
     if "realtime" in m:
         lines.append(realtime_line(m))
     return "\n".join(lines)
+
+
+def ended_early(m: dict) -> list[str]:
+    """Why a run ended before its duration, and what to look at next."""
+    if m.get("plugin_error"):
+        return [f"  {m['plugin_error']['message']}",
+                "  the run stopped there: the rows before that step are written"]
+    if m["diverged_at_s"] is None:
+        return []
+    what = m.get("diverged_quantity")
+    return ([f"  what left its limit at t = {m['diverged_at_s']:.3f} s: {what}"] if what else []) + [
+        "  next: `delaylab analyze SCENARIO` gives the in-loop predictor's delay margin against the delays the run"
+        " met;", "  docs/FINDINGS.md shows why a delay held for long diverges where one drawn per message does not"]
 
 
 def _window(m: dict) -> str:

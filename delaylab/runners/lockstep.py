@@ -28,6 +28,7 @@ from delaylab.core import kernels
 from delaylab.results.metrics import compute_metrics
 from delaylab.runners import rollout
 from delaylab.runners.faults import FaultLoop
+from delaylab.runners import plugin_errors
 from delaylab.runners.python_loop import CHANNELS, IMPAIRMENTS, PythonLoop
 from delaylab.scenario import Scenario, ScenarioError, build
 
@@ -97,7 +98,14 @@ def run(sc: Scenario) -> RunResult:
     compiling0 = kernels.compile_seconds()
     wall0 = time.perf_counter()
     start = robot.start(0.0, q0, qd0)
-    cloud.start(0.0, initial)
+    try:
+        cloud.start(0.0, initial)
+    except Exception as exc:
+        raised = plugin_errors.blame(exc, cloud, 0.0)
+        if raised is None:
+            raise
+        raise plugin_errors.PluginFailed(raised) from exc
+    plugin_raised = None
     held = np.full(steps, -1, dtype=np.int64)
     block = CHECK_EVERY + 1
     # The loop allocates no reference cycles: the cyclic collector only costs time in it.
@@ -133,7 +141,7 @@ def run(sc: Scenario) -> RunResult:
             else:
                 loop = PythonLoop(robot, cloud, *args)
             k, diverged_step, counts = loop.run(steps, block, limit, XH3)
-            cloud = loop.cloud
+            cloud, plugin_raised = loop.cloud, loop.plugin_raised
             stats = {name: c.stats() for name, c in zip(CHANNELS, channels)}
             logs = {name: c.delivery_log() for name, c in zip(CHANNELS, channels)}
             meas_t, meas_q = loop.held_t, loop.held_q
@@ -148,7 +156,7 @@ def run(sc: Scenario) -> RunResult:
         Y_T[:end][has] = meas_t[held[:end][has]]
     wall = time.perf_counter() - wall0 - (kernels.compile_seconds() - compiling0)
 
-    if diverged_at is None:
+    if diverged_at is None and plugin_raised is None:
         end = steps
     for name, t_retired in cloud.retired.items():
         QH[name][t >= t_retired] = np.nan
@@ -169,7 +177,8 @@ def run(sc: Scenario) -> RunResult:
         ts["watchdog_safe"] = SAFE[:end]
     counters = {"channels": stats, "receiver": receiver, "robot": robot.counters()}
     metrics = compute_metrics(sc, ts, counters, in_loop=cloud.predictor.name, shadows=[p.name for p in cloud.shadows],
-                              retired=cloud.retired, diverged_at=diverged_at, wall_time_s=wall, steps=end)
+                              retired=cloud.retired, diverged_at=diverged_at, wall_time_s=wall, steps=end,
+                              plugin_error=None if plugin_raised is None else plugin_raised.as_dict())
     metrics["engine"] = engine
     return RunResult(metrics, ts, plant, cloud)
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from delaylab.results.divergence import check_block
+from delaylab.runners.plugin_errors import blame, failing_step
 
 # Cumulative impairment counters per channel, sampled at every divergence check (20 Hz at 1 kHz): the
 # timeseries' shim_<counter>_<channel>_counts and the recording's shim/<channel>_counts/<counter>.
@@ -22,6 +23,7 @@ class PythonLoop:
         self.XH, self.Q, self.QD, self.QDES, self.TAU_CMD, self.TAU, self.held = XH, Q, QD, QDES, TAU_CMD, TAU, held
         # The measurements the cloud held, by index (their seq), for the Y rows.
         self._held_t, self._held_q = {}, {}
+        self.plugin_raised = None  # a plugin that raised mid-run ends it: plugin_errors.PluginRaised
         self.bind_cloud(cloud)
 
     def bind_cloud(self, cloud) -> None:
@@ -53,14 +55,24 @@ class PythonLoop:
 
     def run(self, steps: int, block: int, limit: float, x_hat: np.ndarray):
         """Every step in blocks, each followed by check_block, as the rollout does: (last step run, step diverged
-        or -1, the impairment counts sampled after every full block)."""
+        or -1, the impairment counts sampled after every full block).
+
+        A plugin that raises ends the run before the step it raised in (``plugin_raised`` says who and what);
+        any other exception goes on."""
         cloud, times = self.cloud, self.times
         watching = np.ones(len(cloud.predictors), dtype=np.int64)
         retired_step = np.full(len(watching), -1, dtype=np.int64)
         counts = {name: [] for name in CHANNELS}
         for lo in range(0, steps, block):
             hi = min(lo + block, steps)
-            k = self.run_block(lo, hi)
+            try:
+                k = self.run_block(lo, hi)
+            except Exception as exc:
+                step, now = failing_step(exc, self)
+                self.plugin_raised = blame(exc, self.cloud, now)
+                if self.plugin_raised is None:
+                    raise
+                return step - 1, -1, counts
             if hi - lo == block:
                 for name, c in zip(CHANNELS, (self.meas, self.cmd)):
                     counts[name].append((times[k], *(getattr(c, x) for x in IMPAIRMENTS)))
