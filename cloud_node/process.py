@@ -27,6 +27,7 @@ from delaylab.edges.transport import Inbox
 from delaylab.edges.wire import encode
 from delaylab.results.divergence import diverged
 from delaylab.results.exits import EXIT_FAILED, EXIT_OK
+from delaylab.results.summary import counts_text, overruns_text
 from delaylab.runtime.clock import Pacer, RunClock, tune_for_realtime
 from delaylab.runtime.process import END_GRACE_S, Member, Process, run_process
 from delaylab.scenario import build
@@ -204,8 +205,10 @@ class ServedRobot:
         self.member.status.update(completed=self.completed, ticks=self.ticks_done, retired=cloud.retired,
                                   counters={"receiver": cloud.receiver.counters(), "overruns": overruns,
                                             "published": cloud.seq + 1})
-        self.member.log.info("cloud done: %d ticks, %d overruns, receiver %s", self.ticks_done, overruns,
-                             cloud.receiver.counters())
+        self.member.log.info("cloud done: %d ticks; measurements %s; %s", self.ticks_done,
+                             counts_text(cloud.receiver.counters()),
+                             overruns_text(overruns, self.ticks_done, 1.0 / self.member.sc.cloud.rate_hz, "tick",
+                                           "it skipped to the latest tick due"))
 
 
 def _first_epoch(proc: Process, robots: list[ServedRobot]) -> tuple[ServedRobot, float] | None:

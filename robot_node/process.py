@@ -18,6 +18,7 @@ from delaylab.edges.transport import Inbox
 from delaylab.edges.wire import Epoch, encode
 from delaylab.results.divergence import diverged
 from delaylab.results.exits import EXIT_FAILED, EXIT_OK
+from delaylab.results.summary import overruns_text
 from delaylab.runtime.clock import Pacer, tune_for_realtime
 from delaylab.runtime.process import Process, run_process
 from delaylab.scenario import build
@@ -96,6 +97,9 @@ def run(proc: Process) -> int:
     diverged_at = None
     overruns = published = 0
     k = 0
+    # Where the loop is, in every checkpoint (`up`'s progress line reads it): the closure reads k and overruns
+    # as they are when the checkpoint thread calls it.
+    me.more_traffic = lambda: {"progress": {"t": k * dt, "steps": k, "overruns": overruns, "safe": bool(robot.safe)}}
     while k < steps and not proc.stop.is_set():
         t = k * dt
         deadline = perf0 + t
@@ -140,7 +144,8 @@ def run(proc: Process) -> int:
     if counters["watchdog_entries"]:
         log.info("watchdog: %d safe-mode entries, %.3f s in safe mode", counters["watchdog_entries"],
                  counters["watchdog_safe_s"])
-    log.info("robot done: %d of %d steps, %d overruns (a step started more than dt late)", k, steps, overruns)
+    log.info("robot done: %d of %d steps; %s", k, steps, overruns_text(overruns, k, dt, "step",
+                                                                 "the steps after it ran at once to catch up"))
     return EXIT_FAILED if diverged_at is not None else EXIT_OK
 
 

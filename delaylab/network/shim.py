@@ -37,6 +37,7 @@ from delaylab.edges import telemetry
 from delaylab.edges.sched import set_fifo_priority
 from delaylab.edges.transport import Inbox
 from delaylab.results.exits import EXIT_FAILED, EXIT_OK
+from delaylab.results.summary import channel_table
 from delaylab.runtime.clock import tune_for_realtime
 from delaylab.runtime.process import END_GRACE_S, SHIM_OUTLIVES_S, Member, Process, run_process
 from delaylab.scenario import build
@@ -169,7 +170,7 @@ class ShimmedRobot:
             lane.closed = True
         stats = {name: ch.stats() for name, ch in zip(CHANNELS, self.channels)}
         self.member.status.update(completed=self.finished and self.started, channels=stats)
-        self.member.log.info("shim done: %s", stats)
+        self.member.log.info("shim done:\n%s", channel_table(stats))
 
 
 class Books:

@@ -111,3 +111,31 @@ def realtime_line(m: dict) -> str:
     return (f"  real time: {'PARTIAL, ' if m.get('partial') else ''}restarts {rt.get('restarts') or 'none'}, {kills}"
             f"robot tick lateness p99 {_ms(lat.get('p99'))}, watchdog entries "
             f"{robot.get('watchdog_entries')} ({_ms(robot.get('watchdog_safe_s'))} safe)")
+
+
+CHANNEL_COLUMNS = ("sent", "delivered", "lost", "duplicated", "reordered", "in_flight")
+
+
+def channel_table(stats: dict) -> str:
+    """A shim's channels as a table: the counts of each, and the mean and p99 of the delays it delivered."""
+    lines = [f"  {'channel':12s}" + "".join(f"{c.replace('_', ' '):>11s}" for c in CHANNEL_COLUMNS)
+             + f"{'delay mean':>12s}{'p99':>10s}"]
+    for name, s in stats.items():
+        d = s.get("delay") or {}
+        lines.append(f"  {name:12s}" + "".join(f"{s.get(c, '-')!s:>11s}" for c in CHANNEL_COLUMNS)
+                     + f"{_ms(d.get('mean')):>12s}{_ms(d.get('p99')):>10s}")
+    return "\n".join(lines)
+
+
+def counts_text(counts: dict) -> str:
+    """Counters as ``accepted 4810, stale 12, duplicate 0, rejected 0``."""
+    return ", ".join(f"{k} {v}" for k, v in counts.items())
+
+
+def overruns_text(overruns: int, periods: int, period_s: float, what: str, then: str) -> str:
+    """A loop's overruns, explained: how many of its periods started more than one period late, what the loop
+    did then (``then``), and what the share says about the machine."""
+    share = overruns / periods if periods else 0.0
+    return (f"{overruns} overruns ({share:.2%} of {periods} {what}s started over one period, {1e3 * period_s:g} ms, "
+            f"late; {then}): a quiet machine has under 0.1 %, and over about 1 % it is too loaded for this rate "
+            f"(docs/REALTIME.md, Scheduling)")

@@ -30,6 +30,7 @@ from delaylab.edges import telemetry
 from delaylab.edges.transport import make_config
 from delaylab.results.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, run_exit_code
 from delaylab.runners.collect import clear_outputs, collect_run, merge_recordings
+from delaylab.runners.progress import ProgressLine
 from delaylab.runtime import auth, lifeline
 from delaylab.runtime.process import setup_logging
 from delaylab.scenario import build
@@ -49,7 +50,7 @@ def free_port() -> int:
 class Child:
     """One subprocess in its own session (so a signal to its group reaches everything it started), output teed to a log."""
 
-    def __init__(self, role: str, cmd: list[str], log_path: Path, quiet: bool, ready: str | None = None,
+    def __init__(self, role: str, cmd: list[str], log_path: Path, echo, ready: str | None = None,
                  with_parent: bool = True):
         self.role = role
         self.cmd = cmd
@@ -61,7 +62,7 @@ class Child:
             env = lifeline.child_env(env)
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      start_new_session=True, env=env)
-        self._quiet = quiet
+        self._echo = echo  # each output line also goes to echo(line), when not None
         self._tee = threading.Thread(target=self._copy, daemon=True)
         self._tee.start()
 
@@ -71,9 +72,8 @@ class Child:
             self._log.flush()
             if self._ready_text is not None and self._ready_text.encode() in line:
                 self.ready.set()
-            if not self._quiet:
-                sys.stderr.buffer.write(line)
-                sys.stderr.flush()
+            if self._echo is not None:
+                self._echo(line)
 
     @property
     def pid(self) -> int:
@@ -182,9 +182,11 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
         cmd = [sys.executable, "-m", MODULES[role], *common, *flags[name], *(["--robot", rid] if rid else [])]
         folder = out / rid if rid else out
         folder.mkdir(parents=True, exist_ok=True)
-        return Child(name, cmd, folder / f"{role}.log", quiet)
+        return Child(name, cmd, folder / f"{role}.log", echo)
 
     robots = [n for n in names if n.startswith("robot")]
+    progress = ProgressLine(out / sc.fleet[0].id if sc.fleet else out, sc.duration_s, quiet=quiet)
+    echo = None if quiet else progress.write
     children: dict[str, Child] = {}
     restarts = Counter()
     deaths: list[dict] = []  # every process that ended before it was asked to
@@ -211,14 +213,14 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
     guard = Child("guard", [sys.executable, "-m", "delaylab.realtime", "guard", str(scenario_path), "--out", str(out),
                             "--parent", str(os.getpid()), "--key-dir", str(key_dir),
                             "--grace", str(rt.stop_grace_s), *(f"--set={o}" for o in overrides)],
-                  out / "guard.log", quiet, with_parent=False)
+                  out / "guard.log", echo, with_parent=False)
     try:
         if rt.idle_poll:
             if hasattr(os, "sched_setaffinity"):
                 for cpu in sorted(os.sched_getaffinity(0)):
                     name = f"idle_poll:{cpu}"
                     cmd = [sys.executable, "-m", "delaylab.runtime.idle_poll", "--cpu", str(cpu), "--parent", str(os.getpid())]
-                    children[name] = Child(name, cmd, out / "idle_poll.log", quiet)
+                    children[name] = Child(name, cmd, out / "idle_poll.log", echo)
                     pollers.append(name)
             else:
                 log.warning("realtime.idle_poll: needs Linux (sched_setaffinity, SCHED_IDLE); running without")
@@ -226,7 +228,7 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
             router_cmd = [sys.executable, "-m", "delaylab.transport", "router", "--listen",
                           f"{rt.protocol}/127.0.0.1:{ports['router']}"] + (["--config", config] if config else []) \
                 + ["--low-latency"] * rt.zenoh_low_latency + [f"--io-priority={rt.io_priority}"]
-            children["router"] = Child("router", router_cmd, out / "router.log", quiet, ready="ready")
+            children["router"] = Child("router", router_cmd, out / "router.log", echo, ready="ready")
             ready_by = time.monotonic() + 15.0
             while not (children["router"].ready.wait(0.05) or stop.is_set()):
                 if time.monotonic() > ready_by or children["router"].poll() is not None:
@@ -268,12 +270,14 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
                     log.warning("%s mid-run: restarting it (%d/%d)", what, restarts[role], rt.max_restarts)
                     children[role].finish()
                     children[role] = start(role)
+            progress.update()
             stop.wait(faults.wait_s(0.05))
         for name in robots:  # a robot that ended without finishing its run, or diverging (its verdict says that)
             code = children[name].poll() if name in children else None
             if code not in (None, 0) and failure is None and not _diverged(out, name):
                 failure = f"{died(name, code)} (see its log)"
     finally:
+        progress.close()
         for s in previous:
             signal.signal(s, signal.SIG_IGN)
         # The senders first: the shim's books then close on everything they sent (tests/test_realtime.py).

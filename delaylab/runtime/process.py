@@ -249,8 +249,12 @@ class Member:
             return
         t = self.run_time()
         when = "" if t is None else f" at t = {t:.3f} s"
+        # Peers leave when the run is over, or when this process is being stopped: news, not a warning.
+        over = self.proc.stop.is_set() or (t is not None and t >= self.sc.duration_s - 0.01)
         if alive:
             self.log.info("peer %s is up%s", role, when)
+        elif over:
+            self.log.info("peer %s left at the end of the run%s", role, when)
         else:
             self.log.warning("peer %s went away%s", role, when)
         self.status["peer_events"].append({"peer": role, "alive": alive, "t": t, "unix": time.time()})
