@@ -1,5 +1,6 @@
 """`delaylab analyze` margins against lockstep simulation: stable just below the margin, unstable just above."""
 
+import json
 import math
 
 import numpy as np
@@ -45,4 +46,24 @@ def test_pid_margin_of_the_paper_gains(paper_yaml):
 def test_analyze_cli(paper_yaml, tmp_path, capsys):
     out = tmp_path / "a.json"
     assert main(["analyze", str(paper_yaml), "--json", str(out)]) == 0
-    assert "61.3 ms" in capsys.readouterr().out and out.stat().st_size > 100
+    text = capsys.readouterr().out
+    assert "margin     61.34 ms  crossover 13.57 rad/s" in text and out.stat().st_size > 100
+    assert "feasible delta (10, 18.95)" in text  # 4 significant digits
+    assert "?: (32) and (62) ask K0 > ||N_d||_inf + ||dN_d/dt||_inf" in text
+    assert text.rstrip().endswith("verdict: delay margin 42.52 ms (pid, with controller (56), mode 1/m = 26.63) < "
+                                  "the scenario's bound 0.5 s: not guaranteed stable (a delay held above the margin "
+                                  "diverges: docs/FINDINGS.md)")
+    assert json.loads(out.read_text())["verdict"].startswith("delay margin 42.52 ms")
+
+
+def test_analyze_names_what_it_cannot_analyse_and_says_when_the_bound_is_covered(paper_yaml, capsys):
+    assert main(["analyze", str(paper_yaml), "--set", "predictor={kind: kalman}", "--set",
+                 "shadows=[{kind: smith}, {kind: high_gain, name: hg}]"]) == 0
+    text = capsys.readouterr().out
+    assert "kalman           kalman          in loop  not analysed: its gain is the Kalman filter's" in text
+    assert "smith            smith           shadow   not analysed: it feeds no delayed error back" in text
+    assert "hg               high_gain       shadow   K' = 3" in text
+    assert text.rstrip().endswith("verdict: none: the in-loop predictor kalman (kalman) is not analysed (above)")
+    assert main(["analyze", str(paper_yaml), "--set", "network.measurement.delay={kind: constant, value: 0.01}"]) == 0
+    assert capsys.readouterr().out.rstrip().endswith(
+        ">= the scenario's bound 0.01 s: stable for every constant delay up to it (linearised)")

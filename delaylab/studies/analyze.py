@@ -60,6 +60,21 @@ def predictor_margins(spec, dof: int) -> list[dict]:
     return []
 
 
+# Why a kind of predictor has no margin here (docs/ANALYSIS.md).
+NOT_ANALYSED = {
+    "kalman": "its gain is the Kalman filter's, recomputed every step from process_noise and measurement_noise: "
+              "no fixed linear error dynamics to take a margin of",
+    "smith": "it feeds no delayed error back (it replays the commands through the model), so it has no delay "
+             "margin of its own: its error is the model's",
+    "delayed_output": "it holds the last measurement and feeds nothing back: no margin",
+    "custom": "a user's class: delaylab does not know its dynamics",
+}
+
+UNKNOWN_CONDITION = ("?: (32) and (62) ask K0 > ||N_d||_inf + ||dN_d/dt||_inf, a bound on the arm's unmodelled "
+                     "dynamics N_d that only a run gives (`delaylab report` estimates it from its runs): not decided "
+                     "here")
+
+
 def _loop_context(sc: Scenario):
     """(dof, inertia modes of M(q0), Ku per joint or None for a controller other than (56), controller alpha)."""
     plant = build.make_plant(sc)
@@ -83,6 +98,8 @@ def analyze(sc: Scenario) -> dict:
     out = {"scenario": sc.name, "predictors": []}
     for spec, role in [(sc.predictor, "in loop"), *((s, "shadow") for s in sc.shadows)]:
         entry = {"name": spec.name, "kind": spec.kind, "role": role, "margins": predictor_margins(spec, dof)}
+        if not entry["margins"]:
+            entry["not_analysed"] = NOT_ANALYSED.get(spec.kind, f"no linearisation of {spec.kind!r} here")
         if spec.kind == "pid" and role == "in loop" and Ku is not None and np.all(Ku == Ku[0]):
             K = float(np.max(_pid_K(spec, dof)))
             # The controller's own alpha in s (53): the paper's single alpha only while both are equal.
@@ -102,7 +119,30 @@ def analyze(sc: Scenario) -> dict:
         if Ku is not None:
             out["theorem2"] = conditions.theorem2(p.alpha, p.beta, tau0, Kb, np.asarray(sc.controller.Kd, float),
                                                   Ku, K0)
+    out["verdict"] = verdict(out)
     return out
+
+
+def verdict(a: dict) -> str:
+    """One line: the in-loop predictor's smallest margin (in the loop where it is known) against the bound."""
+    e = a["predictors"][0]
+    if "not_analysed" in e:
+        return f"none: the in-loop predictor {e['name']} ({e['kind']}) is not analysed (above)"
+    found = [(c["delay_margin_s"], f"with controller (56), mode 1/m = {_g(c['inertia_mode_1_per_kg_m2'])}")
+             for c in e.get("closed_loop", [])] or [(m["delay_margin_s"], "the predictor alone") for m in e["margins"]]
+    finite = [(h, where) for h, where in found if h is not None]
+    tau0 = a["delay_bound_s"]
+    if not finite:
+        return f"delay margin: none (stable for any constant delay) for {e['name']}: stable under the bound"
+    h, where = min(finite)
+    if tau0 is None:
+        return (f"delay margin {_ms(h).strip()} ({e['name']}, {where}); the measurement delay process has no "
+                f"bound to compare it with")
+    if h < tau0:
+        return (f"delay margin {_ms(h).strip()} ({e['name']}, {where}) < the scenario's bound {_g(tau0)} s: "
+                f"not guaranteed stable (a delay held above the margin diverges: docs/FINDINGS.md)")
+    return (f"delay margin {_ms(h).strip()} ({e['name']}, {where}) >= the scenario's bound {_g(tau0)} s: stable "
+            f"for every constant delay up to it (linearised)")
 
 
 def _g(x: float) -> str:
@@ -168,28 +208,38 @@ def propose(sc: Scenario, how) -> dict:
 
 
 def _ms(x) -> str:
-    return "   none (stable for any delay)" if x is None else f"{x * 1e3:9.1f} ms"
+    return "   none (stable for any delay)" if x is None else f"{x * 1e3:9.4g} ms"
+
+
+def _interval(d) -> str:
+    """A feasible interval of delta, to 4 significant digits: ``(0.5, 19)``, or ``none``."""
+    return "none" if d is None else f"({_g(d[0])}, {_g(d[1])})"
 
 
 def format_report(a: dict) -> str:
     lines = [f"scenario {a['scenario']}: linearised constant-delay margins"]
     for e in a["predictors"]:
+        if "not_analysed" in e:
+            lines.append(f"  {e['name']:16s} {e['kind']:15s} {e['role']:8s} not analysed: {e['not_analysed']}")
         for m in e["margins"]:
             wc = m["crossover_rad_s"]
             lines.append(f"  {e['name']:16s} {e['kind']:15s} {e['role']:8s} {m['gain']:12s} margin {_ms(m['delay_margin_s'])}"
-                         + (f"  crossover {wc:.3g} rad/s" if wc else ""))
+                         + (f"  crossover {wc:.4g} rad/s" if wc else ""))
         for c in e.get("closed_loop", []):
-            lines.append(f"  {'':16s} with controller (56), mode 1/m = {c['inertia_mode_1_per_kg_m2']:.3g}: "
+            lines.append(f"  {'':16s} with controller (56), mode 1/m = {c['inertia_mode_1_per_kg_m2']:.4g}: "
                          f"margin {_ms(c['delay_margin_s'])}")
     if a["delay_bound_s"] is not None:
         lines.append(f"  measurement delay bound tau0 = {a['delay_bound_s']:g} s")
+    unknown = False
     for key in ("theorem1", "theorem2"):
         if key in a:
-            conds = ", ".join(f"{c['label']} {'ok' if c['holds'] else ('?' if c['holds'] is None else 'FAILS')}"
-                              for c in a[key]["conditions"])
-            lines.append(f"  {key}: {conds}; feasible delta {a[key]['delta']}")
+            lines.append(f"  {key}: {_conds(a[key])}; feasible delta {_interval(a[key]['delta'])}")
+            unknown |= any(c["holds"] is None for c in a[key]["conditions"])
+    if unknown:
+        lines.append(f"  {UNKNOWN_CONDITION}")
     if "design" in a:
         lines.extend(format_design(a["design"]))
+    lines.append(f"verdict: {a['verdict']}")
     return "\n".join(lines)
 
 
@@ -201,7 +251,7 @@ def _conds(result: dict) -> str:
 def format_design(d: dict) -> list[str]:
     g, sg, srch, tol = d["gains"], d["scenario_gains"], d["search"], d["tolerated"]
     reach = "reaches" if d["reaches_bound"] else "does NOT reach"
-    modes = ", ".join(f"1/m = {m['inertia_mode_1_per_kg_m2']:.3g}: {_ms(m['delay_margin_s']).strip()}"
+    modes = ", ".join(f"1/m = {m['inertia_mode_1_per_kg_m2']:.4g}: {_ms(m['delay_margin_s']).strip()}"
                       for m in d["margins_by_mode"])
     r = srch["ranges"]
     whose = "the scenario's gains" if sg["pid_in_loop"] else "the PID predictor's default gains"
@@ -220,7 +270,8 @@ def format_design(d: dict) -> list[str]:
     if d["on_edge"]:
         lines.append("    on the edge of the search ranges: "
                      + ", ".join(f"{k} at its {side} limit" for k, side in d["on_edge"].items()))
-    lines.append(f"    theorem1 for tau0 = {d['tau0_s']:g} s: {_conds(d['theorem1'])}; feasible delta {d['theorem1']['delta']}")
+    lines.append(f"    theorem1 for tau0 = {d['tau0_s']:g} s: {_conds(d['theorem1'])}; feasible delta "
+                 f"{_interval(d['theorem1']['delta'])}")
     lines.append(f"    search: {srch['grid_per_gain']}-point log grid per gain over K [{_g(r['K'][0])}, {_g(r['K'][1])}], "
                  f"alpha [{_g(r['alpha'][0])}, {_g(r['alpha'][1])}], beta [{_g(r['beta'][0])}, {_g(r['beta'][1])}], "
                  f"pattern search from the {srch['starts']} best to {max(srch['final_relative_step']) * 100:.2g} % "
