@@ -14,14 +14,12 @@ from pathlib import Path
 
 from delaylab.core.extras import MissingExtra
 from delaylab.results.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, run_exit_code
-from delaylab.results.exits import HELP as EXIT_HELP
+from delaylab.results.exits import exits_help
 from delaylab.runners.plugin_errors import PluginFailed
 from delaylab.scenario import ScenarioError
 
 SET_HELP = "override a scenario field after the YAML is loaded, value read as YAML, e.g. " \
            "--set network.measurement.delay.high=0.3 (repeatable; default: the file as it is)"
-
-EPILOG = f"{EXIT_HELP}, {EXIT_INTERRUPTED} interrupted (Ctrl-C)"
 
 
 def _version() -> str:
@@ -34,12 +32,13 @@ def _version() -> str:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="delaylab", description="Cloud-robot control under network delay: a MuJoCo "
                                 "arm, a delayed network and the paper's predictor-based controller.",
-                                epilog=EPILOG)
+                                epilog=exits_help(None))
     p.add_argument("--version", action="version", version=f"delaylab {_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def command(name: str, help_: str) -> argparse.ArgumentParser:
-        return sub.add_parser(name, help=help_, description=help_[0].upper() + help_[1:] + ".", epilog=EPILOG)
+        return sub.add_parser(name, help=help_, description=help_[0].upper() + help_[1:] + ".",
+                              epilog=exits_help(name))
 
     r = command("run", "run a scenario headless in lockstep (simulated time, deterministic)")
     r.add_argument("scenario", help="scenario YAML file")

@@ -44,6 +44,9 @@ def test_help_prints_the_exit_codes(name, capsys):
     assert exit_.value.code == 0
     out = " ".join(capsys.readouterr().out.split())
     assert "exit codes: 0" in out and "2 bad input" in out and "130 interrupted (Ctrl-C)" in out
+    listed = [int(c) for c in re.findall(r"(?:exit codes: |, )(\d+) ", out[out.index("exit codes:"):])]
+    # 1 only where the command can fail a run or a run can fail it.
+    assert listed == ([0, 1, 2, 130] if name in ("run", "up", "benchmark") else [0, 2, 130]), listed
 
 
 def test_version(capsys):
