@@ -109,6 +109,31 @@ def test_replay_window_decides_as_the_reference():
         assert got == reference_window(frames), trial
 
 
+def test_a_counter_jump_past_the_window_resets_it_in_bounded_memory():
+    """A key holder sending counter 2**62 must not make the window an int of 2**62 bits: a jump of WINDOW or
+    more starts a fresh window, deciding as the reference does."""
+    key = new_key()
+    frames = [(5, 0), (5, 1), (5, 2**62), (5, 2**62 - 1), (5, 2**62 - WINDOW), (5, 1), (5, 2**62 + WINDOW),
+              (5, 2**62 + 1), (5, 2**62)]
+    verifier = Verifier(key, KEY_EXPR)
+    got = [reason(verifier, reference_frame(key, KEY_EXPR, b"x", s, c)) for s, c in frames]
+    assert got == reference_window(frames) == [None, None, None, None, "replay", "replay", None, None, "replay"]
+    assert verifier._seen.bit_length() <= WINDOW
+
+
+def test_incarnations_increase_when_the_wall_clock_steps_back(tmp_path, monkeypatch):
+    from delaylab.runtime import process
+
+    clock = iter([5_000, 4_000, 4_000, 9_000])  # a step back, and two processes in the same nanosecond
+    monkeypatch.setattr(process.time, "time_ns", lambda: next(clock))
+    got = [process.next_incarnation(tmp_path) for _ in range(4)]
+    assert got == [5_000, 5_001, 5_002, 9_000]
+    verifier = Verifier(new_key(), KEY_EXPR)
+    key = verifier.run_key
+    # Each later incarnation takes over the key; none is refused as older than the one before it.
+    assert [reason(verifier, reference_frame(key, KEY_EXPR, b"x", s, 0)) for s in got] == [None] * 4
+
+
 def test_without_a_key_frames_carry_no_tag_and_nothing_is_refused_as_a_replay():
     frame = Signer(None, sender=5).seal(KEY_EXPR, b"m")
     assert frame == b"m" + struct.pack("<QQ", 5, 0)

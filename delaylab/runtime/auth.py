@@ -9,7 +9,8 @@ still receives every message.  TLS (``realtime.protocol: tls``) is what encrypts
 
 A frame is a wire message (:mod:`delaylab.edges.wire`) followed by::
 
-    sender   u64  the publishing process's incarnation (time.time_ns() at its start)
+    sender   u64  the publishing process's incarnation (time.time_ns() at its start, or one more than the
+                  run folder's last if the clock stepped back: runtime.process.next_incarnation)
     counter  u64  per key expression, 0, 1, 2, ... for each message that process published on it
     tag      32 bytes  BLAKE2b-256 keyed with the run key, personalised DOMAIN, over
                        key expression + NUL + message + sender + counter
@@ -24,7 +25,8 @@ to the shim replayed straight to the robot, past the emulated delay): the shim t
 A receiver refuses a frame whose tag is wrong (``auth``), and then, per key, any frame that is not new
 (``replay``): one from a sender older than the newest it has seen there (a previous incarnation), or a
 counter it has seen, or one more than :data:`WINDOW` below the highest (IPsec's and DTLS's anti-replay
-window: zenoh may run two callbacks of one key on two threads, so frames can swap places).  One process
+window: zenoh may run two callbacks of one key on two threads, so frames can swap places).  A counter
+:data:`WINDOW` or more above the highest starts a fresh window (the memory stays WINDOW bits).  One process
 publishes on each key, so a restarted one (a later sender) takes over its keys at once.
 
 Run ``python -m delaylab.runtime.auth FILE`` to write a fresh key (0600) for processes started by hand.
@@ -174,7 +176,9 @@ class Verifier:
             self._sender, self._highest, self._seen = sender, counter, 1
             return
         if counter > self._highest:
-            self._seen = ((self._seen << (counter - self._highest)) | 1) & _MASK
+            jump = counter - self._highest
+            # A jump past the window forgets it: shifting by the jump would make an int as long as the jump.
+            self._seen = 1 if jump >= WINDOW else ((self._seen << jump) | 1) & _MASK
             self._highest = counter
             return
         back = self._highest - counter

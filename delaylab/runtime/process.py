@@ -23,6 +23,7 @@ role in the same folder):
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import logging
 import math
@@ -84,6 +85,29 @@ def process_parser(prog: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--no-recording", action="store_true", help="write no .rrd")
     p.add_argument("--quiet", action="store_true", help="log warnings and errors only")
     return p
+
+
+def next_incarnation(out: Path) -> int:
+    """A sender id later than every earlier process's of this run folder, whatever the wall clock does.
+
+    ``time.time_ns()``, unless the clock has stepped back since the last process of the run took one: then one
+    more than that (kept in ``out/.incarnation``, under a lock, so that two processes starting at once differ).
+    A receiver refuses a sender older than the newest it has seen (auth.Verifier), so a process restarted
+    after the clock stepped back would otherwise be refused for the rest of the run.  Processes in separate
+    folders (on separate machines) have only their clocks to go by.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".incarnation", "a+") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        f.seek(0)
+        text = f.read().strip()
+        last = int(text) if text.isdigit() else -1
+        mine = max(time.time_ns(), last + 1)
+        f.seek(0)
+        f.truncate()
+        f.write(f"{mine}\n")
+        f.flush()
+    return mine
 
 
 def claim_stem(out: Path, role: str) -> str:
@@ -355,9 +379,9 @@ class Process:
         self.args = args
         self.sc = scenario_mod.load(args.scenario, args.overrides)
         self.rt: RealtimeSpec = self.sc.realtime
-        # This process among the incarnations of its role: a restarted one is later (see auth.Verifier).
-        self.incarnation = time.time_ns()
         self.out = Path(args.out) if args.out else Path("runs") / f"{self.sc.name}-rt"
+        # This process among the incarnations of its role: a restarted one is later (see auth.Verifier).
+        self.incarnation = next_incarnation(self.out)
         self.run_id = args.run_id or f"{self.sc.name}-{uuid.uuid4().hex[:12]}"
         self.log = logging.getLogger(role)
         self.stop = threading.Event()
