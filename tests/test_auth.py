@@ -109,6 +109,17 @@ def test_replay_window_decides_as_the_reference():
         assert got == reference_window(frames), trial
 
 
+def test_a_frame_of_another_length_is_refused_for_its_size_before_its_tag():
+    key = new_key()
+    good = reference_frame(key, KEY_EXPR, b"m" * 40, 3, 0)
+    verifier = Verifier(key, KEY_EXPR, message_size=40)
+    assert verifier.frame_size == len(good) == 40 + 16 + 32
+    assert reason(verifier, good) is None
+    for frame in (good[:-1], good + b"\0", b"x" * 1_000_000, reference_frame(key, KEY_EXPR, b"m" * 41, 3, 1)):
+        assert reason(verifier, frame) == "size"
+    assert reason(verifier, good[:-1] + bytes([good[-1] ^ 1])) == "auth"  # the right length: the tag decides
+
+
 def test_a_counter_jump_past_the_window_resets_it_in_bounded_memory():
     """A key holder sending counter 2**62 must not make the window an int of 2**62 bits: a jump of WINDOW or
     more starts a fresh window, deciding as the reference does."""

@@ -159,6 +159,31 @@ def test_pub_sub_round_trip_over_explicit_tcp(robot_fast, cloud_fast):
         assert [decode(b).seq for b in inbox.drain()] == list(range(1, 501))
 
 
+def test_a_subscriber_takes_only_its_frame_size_and_zenoh_drops_messages_over_its_limit():
+    """Frames of another length reach ``wrong_size`` (uncopied), not the callback; a fragmented message over
+    zenoh's link limit (MAX_MESSAGE_BYTES) reaches neither, and the link keeps carrying the right ones."""
+    from delaylab.edges.transport import MAX_MESSAGE_BYTES
+
+    port = free_port()
+    key = "delaylab/r1/torque"
+    with Link(make_config(listen=[f"tcp/127.0.0.1:{port}"]), block_when_congested=True) as sender, \
+            Link(make_config(connect=[f"tcp/127.0.0.1:{port}"])) as receiver:
+        assert make_config().get_json("transport/link/rx/max_message_size") == str(MAX_MESSAGE_BYTES)
+        taken, wrong = Inbox(), []
+        receiver.subscribe(key, taken.put, size=100, wrong_size=wrong.append)
+        publish_until_received(sender, key, b"a" * 100, taken)
+        taken.drain()
+        for payload in (b"b" * 99, b"c" * 101, b"d" * 2000, b"e" * (MAX_MESSAGE_BYTES + 1), b"f" * 1_000_000,
+                        b"g" * 100):
+            sender.publish(key, payload)
+        assert wait_until(lambda: len(taken) >= 1)
+        time.sleep(0.2)
+        assert taken.drain() == [b"g" * 100]
+        # Up to one batch (64 KiB) a message reaches the length check; the 1 MB one, over zenoh's limit on a
+        # reassembled message, was dropped by zenoh itself.
+        assert wrong == [99, 101, 2000, MAX_MESSAGE_BYTES + 1]
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="thread names and SCHED_FIFO are Linux's")
 def test_callbacks_run_on_zenohs_io_threads_whose_priority_can_be_raised():
     """No hand-off to a Python thread per sample: the callback runs on a thread ``raise_io_priority`` covers."""

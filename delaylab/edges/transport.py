@@ -33,6 +33,8 @@ from delaylab.edges.wire import validate_robot_id
 log = logging.getLogger(__name__)
 
 MODES = ("peer", "client", "router")
+# Zenoh's link limit on a reassembled message [bytes]: a run's largest frame (64 joints) is under 700 bytes.
+MAX_MESSAGE_BYTES = 4096
 # Python's default 5 ms GIL switch interval lets a busy main thread hold zenoh's
 # callback thread off for a whole interval; 0.5 ms keeps that well under a step.
 SWITCH_INTERVAL_S = 0.0005
@@ -103,6 +105,10 @@ def make_config(
     """
     try:
         config = _make_config(mode, listen, connect, multicast_scouting, config_file)
+        # A run's frames are at most a few hundred bytes: zenoh refuses a fragmented message over this before
+        # it is reassembled in memory (its default allows 1 GiB); one that fits a batch (64 KiB) reaches the
+        # subscriber's length check (Link.subscribe's size).
+        config.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))
         if low_latency:
             config.insert_json5("transport/unicast/lowlatency", "true")
             config.insert_json5("transport/unicast/qos/enabled", "false")
@@ -361,8 +367,12 @@ class Link:
                 self._handles.append(publisher)
             return publisher
 
-    def subscribe(self, key: str, callback: Callable[[bytes], None]) -> Any:
+    def subscribe(self, key: str, callback: Callable[[bytes], None], size: int | None = None,
+                  wrong_size: Callable[[int], None] | None = None) -> Any:
         """Call ``callback(payload)`` on zenoh's rx thread for each sample; returns the subscriber.
+
+        With ``size``, a sample of any other length is not copied out of zenoh: ``wrong_size(its length)`` is
+        called instead (the work a sender without the key can cause stays that of a length check).
 
         The callback runs on the receiving thread itself (``indirect=False``),
         not handed on to a Python thread of zenoh's: that hand-off is one more
@@ -373,7 +383,12 @@ class Link:
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
-                callback(sample.payload.to_bytes())
+                payload = sample.payload
+                if size is not None and len(payload) != size:
+                    if wrong_size is not None:
+                        wrong_size(len(payload))
+                    return
+                callback(payload.to_bytes())
             except Exception:
                 log.exception("subscriber callback for %s failed", key)
 

@@ -103,6 +103,12 @@ def validate_robot_id(robot_id: str) -> bytes:
     return raw
 
 
+def message_size(kind: int, robot_id: str, dof: int) -> int:
+    """The length in bytes of every encoded message of ``kind`` for this robot id and dof (an epoch's dof is 1):
+    a receiver can refuse any other length before it reads a byte."""
+    return _header(len(validate_robot_id(robot_id))).size + 8 * (1 if kind == KIND_EPOCH else dof)
+
+
 def encode(msg: Message) -> bytes:
     """Serialise a message; refuses anything :func:`decode` would reject."""
     applied = source = 0

@@ -100,8 +100,9 @@ def lost_before_shim(senders: list[dict], shims: list[dict], key: str) -> int:
 
 
 def refused(segments: Iterable[dict]) -> dict:
-    """Frames refused for their tag (``auth``) or as replays (``replay``), summed over the processes."""
-    total = {"auth": 0, "replay": 0}
+    """Frames refused for their length (``size``), their tag (``auth``) or as replays (``replay``), summed over
+    the processes."""
+    total = {"size": 0, "auth": 0, "replay": 0}
     for seg in segments:
         drops = seg["status"].get("drops") or seg["traffic"].get("drops", {})
         for reason in total:

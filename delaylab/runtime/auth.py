@@ -22,7 +22,9 @@ on its way from the robot to the cloud).
 
 The key expression is inside the tag, so a message cannot be moved to another key (a command the cloud sent
 to the shim replayed straight to the robot, past the emulated delay): the shim tags what it forwards anew.
-A receiver refuses a frame whose tag is wrong (``auth``), and then, per key, any frame that is not new
+A receiver refuses a frame of any length but its key's (``size``: checked before the frame is copied out of
+zenoh or hashed, so a sender without the key causes no more work than a length check), one whose tag is
+wrong (``auth``), and then, per key, any frame that is not new
 (``replay``): one from a sender older than the newest it has seen there (a previous incarnation), or a
 counter it has seen, or one more than :data:`WINDOW` below the highest (IPsec's and DTLS's anti-replay
 window: zenoh may run two callbacks of one key on two threads, so frames can swap places).  A counter
@@ -54,7 +56,8 @@ _MASK = (1 << WINDOW) - 1
 
 
 class FrameError(ValueError):
-    """A frame refused: ``reason`` is ``auth`` (no valid tag) or ``replay`` (not new)."""
+    """A frame refused: ``reason`` is ``size`` (not the length of a frame on its key), ``auth`` (no valid tag)
+    or ``replay`` (not new)."""
 
     def __init__(self, reason: str, detail: str) -> None:
         super().__init__(f"{reason}: {detail}")
@@ -141,10 +144,12 @@ class Verifier:
     Safe to call from several threads (zenoh's); ``received`` maps a sender to its frames taken.
     """
 
-    def __init__(self, run_key: bytes | None, key_expr: str):
+    def __init__(self, run_key: bytes | None, key_expr: str, message_size: int | None = None):
         self.run_key = run_key
         self._mac = None if run_key is None else _mac(run_key, key_expr)
         self._trailer = _FIELDS.size + (TAG_BYTES if run_key is not None else 0)
+        # Every frame on a key has one length (wire.message_size): any other is refused before it is hashed.
+        self.frame_size = None if message_size is None else message_size + self._trailer
         self._sender = -1
         self._highest = -1
         self._seen = 0  # bit i: counter highest - i taken
@@ -153,6 +158,8 @@ class Verifier:
 
     def open(self, frame: bytes) -> tuple[bytes, int]:
         """(the wire message, its sender), or :class:`FrameError`."""
+        if self.frame_size is not None and len(frame) != self.frame_size:
+            raise FrameError("size", f"{len(frame)} bytes, a frame on this key has {self.frame_size}")
         n = len(frame) - self._trailer
         if n < 0:
             raise FrameError("auth", f"{len(frame)} bytes, shorter than a frame's trailer")

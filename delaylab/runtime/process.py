@@ -300,7 +300,7 @@ class Member:
     def subscribe_stamped(self, key: str, inbox) -> None:
         """Put ``(time.time() at arrival, message)`` in the inbox for each frame on ``key`` that passes
         :class:`auth.Verifier` (stamped before the check, on zenoh's thread); count and warn about the others."""
-        verifier = self._verifiers[key] = auth.Verifier(self.proc.run_key, key)
+        verifier = self._verifiers[key] = auth.Verifier(self.proc.run_key, key, self.message_size(key))
         now, put, check, drops = time.time, inbox.put, verifier.open, self.drops
 
         def on_frame(frame: bytes) -> None:
@@ -312,7 +312,17 @@ class Member:
                 return
             put((t, message))
 
-        self.proc.link.subscribe(key, on_frame)
+        def wrong_size(n: int) -> None:
+            drops.add("size", f"{key}: {n} bytes, a frame on this key has {verifier.frame_size}")
+
+        self.proc.link.subscribe(key, on_frame, verifier.frame_size, wrong_size)
+
+    def message_size(self, key: str) -> int:
+        """The length of every wire message on this robot's ``key``."""
+        name = self.key_names[key]
+        kind = (wire.KIND_EPOCH if name == "epoch" else
+                wire.KIND_JOINT_STATE if name.startswith("joint_state") else wire.KIND_TORQUE_COMMAND)
+        return wire.message_size(kind, self.id, self.dof)
 
     def epochs(self, inbox) -> list[float]:
         """The epochs in the robot's announcements received so far; anything else on the key is a counted drop,
