@@ -58,6 +58,9 @@ END_GRACE_S = 1.0
 # The shim keeps going this much longer than the cloud, so that it takes in the cloud's last commands (sent up to
 # END_GRACE_S) rather than closing its channels as they arrive.
 SHIM_OUTLIVES_S = 0.5
+PEER_ROLES = ("robot", "shim", "cloud")  # the roles whose liveliness tokens a process counts
+MAX_TOKENS_PER_ROLE = 4  # a role's tokens counted at once: its process, and a restarted one's, overlapping
+PEER_EVENTS_KEPT = 200  # the comings and goings of peers logged and kept in status.json's peer_events
 CHECKPOINT_S = 0.1  # how often a process rewrites its STEM.counts.json [s]
 
 log = logging.getLogger("delaylab.runtime")
@@ -181,7 +184,7 @@ class Member:
         self._rows: dict[str, RowLog] = {}
         # What else the role counts for :meth:`traffic` (the shim: the copies its channels lost to each fault).
         self.more_traffic: Callable[[], dict] | None = None
-        self._alive: set[str] = set()
+        self._alive: Counter = Counter()  # role -> its liveliness tokens now (_on_peer)
         self._alive_changed = threading.Condition()
 
     def run_time(self) -> float | None:
@@ -268,8 +271,34 @@ class Member:
         link.declare_liveliness(k.alive(self.proc.role))
 
     def _on_peer(self, key: str, alive: bool) -> None:
+        """A liveliness token of a peer came or went.  A role is present while it has a token: tokens are
+        counted per role, so one that leaves (a rogue's, or a restarted peer's old one) does not erase another's;
+        only the run's roles count, at most MAX_TOKENS_PER_ROLE each, and the rest are drops (``liveliness``)."""
         role = key.rsplit("/", 1)[-1]
         if role == self.proc.role:
+            return
+        if role not in PEER_ROLES:
+            self.drops.add("liveliness", f"{key}: a token of no role of a run")
+            return
+        with self._alive_changed:
+            before = self._alive[role]
+            if alive and before >= MAX_TOKENS_PER_ROLE:
+                self.drops.add("liveliness", f"{key}: more than {MAX_TOKENS_PER_ROLE} tokens of one role")
+                return
+            if not alive and before == 0:
+                return  # the departure of a token it never counted
+            self._alive[role] = before + (1 if alive else -1)
+            changed = (before > 0) != (self._alive[role] > 0)
+            self._alive_changed.notify_all()
+        if not changed:
+            return
+        events = self.status["peer_events"]
+        if len(events) >= PEER_EVENTS_KEPT:  # a token toggling: bounded in the status and in the log
+            if len(events) == PEER_EVENTS_KEPT:
+                events.append({"peer": role, "alive": None, "t": self.run_time(), "unix": time.time(),
+                               "note": "more comings and goings, no longer logged"})
+                self.log.warning("more than %d comings and goings of peers (a token toggling?): no longer logged",
+                                 PEER_EVENTS_KEPT)
             return
         t = self.run_time()
         when = "" if t is None else f" at t = {t:.3f} s"
@@ -281,16 +310,13 @@ class Member:
             self.log.info("peer %s left at the end of the run%s", role, when)
         else:
             self.log.warning("peer %s went away%s", role, when)
-        self.status["peer_events"].append({"peer": role, "alive": alive, "t": t, "unix": time.time()})
-        with self._alive_changed:
-            (self._alive.add if alive else self._alive.discard)(role)
-            self._alive_changed.notify_all()
+        events.append({"peer": role, "alive": alive, "t": t, "unix": time.time()})
 
     def wait_for_peers(self, roles: Iterable[str], timeout: float) -> bool:
         wanted = set(roles)
         deadline = time.monotonic() + timeout
         with self._alive_changed:
-            while not wanted <= self._alive:
+            while not all(self._alive[r] > 0 for r in wanted):
                 left = deadline - time.monotonic()
                 if left <= 0 or self.proc.stop.is_set():
                     return False
