@@ -184,6 +184,11 @@ class Plant:
         m.dof_damping[:n] += self.env_damping
         # The limits of the torque each driven joint receives (tau, or tau + g(q) with gravity compensation) [N m].
         self.torque_low, self.torque_high = torque_limits(m, n)
+        unlimited = np.flatnonzero(~(np.isfinite(self.torque_low) & np.isfinite(self.torque_high)))
+        if len(unlimited):  # the robot's clamp, and its safe action's, need a bound on every joint's torque
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, int(unlimited[0])) or f"#{unlimited[0]}"
+            raise ValueError(f"actuator {name!r} has no finite torque limit: give it a ctrlrange (or a forcerange, "
+                             'or its joint an actuatorfrcrange), e.g. ctrlrange="-10 10"')
         if self.gravity_compensation:
             compensate_gravity(m, n, self.torque_low, self.torque_high)
             self.tau_low, self.tau_high = np.full(n, -np.inf), np.full(n, np.inf)

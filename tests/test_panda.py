@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from delaylab import scenario
+from delaylab.cli import main
 from delaylab.runners import lockstep
 from delaylab.scenario import ScenarioError, build
 from robot_node.node import RobotNode
@@ -113,7 +114,7 @@ ARM = """<mujoco><worldbody><body name="l1"><joint name="j1" axis="0 0 1"/>
 <inertial pos="0.5 0 0" mass="1" diaginertia="1e-3 1e-3 1e-3"/>
 <body name="l2" pos="0.5 0 0"><joint name="j2" {j2}/><inertial pos="0.5 0 0" mass="1" diaginertia="1e-3 1e-3 1e-3"/>
 </body></body></worldbody>{extra}<actuator>{actuators}</actuator></mujoco>"""
-MOTOR1 = '<motor name="m1" joint="j1"/>'
+MOTOR1 = '<motor name="m1" joint="j1" ctrlrange="-5 5"/>'
 
 REFUSED = {
     "position": (MOTOR1 + '<position name="servo" joint="j2" kp="10"/>', "'servo'.*biastype affine"),
@@ -140,8 +141,22 @@ def test_actuators_other_than_torque_motors_are_refused_naming_the_field(tmp_pat
 
 def test_a_plain_general_actuator_is_a_torque_motor(tmp_path, paper_yaml):
     path = tmp_path / "general.xml"
-    path.write_text(ARM.format(j2='axis="0 0 1"', extra="", actuators=MOTOR1 + '<general name="m2" joint="j2"/>'))
-    assert build.make_plant(scenario.load(paper_yaml, [f"physics.model={path}"])).dof == 2
+    path.write_text(ARM.format(j2='axis="0 0 1"', extra="", actuators=MOTOR1 + '<general name="m2" joint="j2" '
+                                                                             'forcerange="-3 3" forcelimited="true"/>'))
+    plant = build.make_plant(scenario.load(paper_yaml, [f"physics.model={path}"]))
+    assert plant.dof == 2 and plant.tau_high.tolist() == [5.0, 3.0]
+
+
+@pytest.mark.parametrize("motor", ['<general name="m2" joint="j2"/>', '<motor name="m2" joint="j2"/>'])
+def test_a_driven_joint_without_a_finite_torque_limit_is_refused_naming_its_actuator(tmp_path, paper_yaml, capsys,
+                                                                                     motor):
+    path = tmp_path / "open.xml"
+    path.write_text(ARM.format(j2='axis="0 0 1"', extra="", actuators=MOTOR1 + motor))
+    with pytest.raises(ScenarioError, match="physics.model: open.xml: actuator 'm2' has no finite torque limit: "
+                                            "give it a ctrlrange"):
+        build.make_plant(scenario.load(paper_yaml, [f"physics.model={path}"]))
+    assert main(["run", str(paper_yaml), "--no-recording", f"--set=physics.model={path}"]) == 2
+    assert "actuator 'm2' has no finite torque limit" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("text, message", [
