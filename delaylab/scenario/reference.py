@@ -23,11 +23,23 @@ from delaylab.scenario import cloud
 
 BEGIN, END = "<!-- fields:begin -->", "<!-- fields:end -->"
 
-# The sections the tables cover: (heading, the field path it is set under, its kinds' spec classes).
+def union_members(spec) -> list[type]:
+    """The spec classes of a discriminated union (``Annotated[Union[A, Annotated[B, Tag]], ...]``), in order."""
+    while get_origin(spec) is typing.Annotated:
+        spec = get_args(spec)[0]
+    found = []
+    for member in get_args(spec):
+        while get_origin(member) is typing.Annotated:
+            member = get_args(member)[0]
+        found.append(member)
+    return found
+
+
+# The sections the tables cover: (heading, the field path it is set under, its kinds' spec classes), the kinds
+# read off the schema's own unions, so that a new kind gets its table.
 SECTIONS = [
-    ("Predictors", "predictor", [cloud.PidPredictorSpec, cloud.HighGainPredictorSpec, cloud.DelayedOutputSpec,
-                                 cloud.SmithPredictorSpec, cloud.KalmanPredictorSpec, cloud.CustomPredictorSpec]),
-    ("Controllers", "controller", [cloud.TrackingControllerSpec, cloud.CustomControllerSpec]),
+    ("Predictors", "predictor", union_members(cloud.PredictorSpec)),
+    ("Controllers", "controller", union_members(cloud.ControllerSpec)),
 ]
 
 
