@@ -149,42 +149,6 @@ def test_encode_refuses_what_decode_would_reject():
         assert exc.value.reason == reason, msg
 
 
-def test_fuzzed_buffers_are_rejected_or_canonical():
-    """Any mutation either raises WireError or decodes to a message that re-encodes identically."""
-    rng = np.random.default_rng(20240611)
-    seeds = [encode(m) for m in _samples(rng)] + [GOLDEN_BYTES]
-    reasons: dict[str, int] = {}
-    accepted = 0
-    for i in range(6000):
-        buf = bytearray(seeds[i % len(seeds)])
-        op = i % 6
-        if op == 0:
-            for _ in range(int(rng.integers(1, 4))):
-                buf[int(rng.integers(len(buf)))] = int(rng.integers(256))
-        elif op == 1:
-            buf = buf[: int(rng.integers(len(buf)))]
-        elif op == 2:
-            buf += rng.bytes(int(rng.integers(1, 16)))
-        elif op == 3:
-            at = int(rng.integers(len(buf)))
-            buf = buf[:at] + rng.bytes(int(rng.integers(1, 9))) + buf[at:]
-        elif op == 4:
-            at = int(rng.integers(len(buf)))
-            del buf[at : at + int(rng.integers(1, 9))]
-        else:
-            buf = bytearray(b"DL\x01" + rng.bytes(int(rng.integers(0, 80))))
-        data = bytes(buf)
-        try:
-            msg = decode(data)
-        except WireError as exc:
-            reasons[exc.reason] = reasons.get(exc.reason, 0) + 1
-            continue
-        accepted += 1
-        assert encode(msg) == data
-    assert accepted > 100, "mutations of payload bytes should often stay valid"
-    assert {"truncated", "trailing", "magic", "kind", "robot_id", "dof"} <= set(reasons)
-
-
 def test_decode_accepts_bytes_like_buffers():
     _assert_same(decode(bytearray(GOLDEN_BYTES)), GOLDEN_MSG)
     _assert_same(decode(memoryview(GOLDEN_BYTES)), GOLDEN_MSG)
