@@ -48,7 +48,7 @@ from delaylab import scenario  # noqa: E402
 from delaylab.core.messages import JointState  # noqa: E402
 from delaylab.edges.wire import encode  # noqa: E402
 from delaylab.runners.realtime import run_up  # noqa: E402
-from delaylab.runtime.auth import Signer, Verifier, new_key  # noqa: E402
+from delaylab.runtime.auth import Keyring, Signer, Verifier, new_key  # noqa: E402
 from delaylab.runtime.clock import Pacer, tune_for_realtime  # noqa: E402
 
 PAPER = ROOT / "scenarios" / "paper.yaml"
@@ -93,8 +93,9 @@ def udp_periodic(count: int, period_s: float) -> np.ndarray:
 
 def frame_cost(authenticate: bool, count: int = 20000) -> tuple[float, float]:
     """Mean time to make one frame of a 2-joint state and to check it [s]."""
-    key = new_key() if authenticate else None
-    signer, verifier = Signer(key, time.time_ns()), Verifier(key, "delaylab/arm0/joint_state")
+    keyring = Keyring("benchmark", new_key()) if authenticate else None
+    key = keyring.key("delaylab/arm0/joint_state") if authenticate else None
+    signer, verifier = Signer(keyring, time.time_ns()), Verifier(key, "delaylab/arm0/joint_state")
     message = encode(JointState("arm0", 1, 0.5, 0.5, np.array([0.1, -0.2])))
     t0 = time.perf_counter()
     frames = [signer.seal("delaylab/arm0/joint_state", message) for _ in range(count)]

@@ -15,14 +15,19 @@ import pytest
 from delaylab.runtime.auth import (
     DOMAIN,
     KEY_BYTES,
+    ROLE_KEYS,
     WINDOW,
     FrameError,
     KeyFileError,
+    Keyring,
     Signer,
     Verifier,
+    derive_key,
     new_key,
     read_key,
+    role_keyring,
     write_key,
+    write_keyring,
 )
 
 KEY_EXPR = "delaylab/arm0/torque"
@@ -43,8 +48,9 @@ def reason(verifier: Verifier, frame: bytes) -> str | None:
 
 
 def test_frames_are_what_the_docstring_says_and_open_to_their_message():
-    key = new_key()
-    signer = Signer(key, sender=1234)
+    master = new_key()
+    key = derive_key(master, "run 1", KEY_EXPR)
+    signer = Signer(Keyring("run 1", master), sender=1234)
     for counter in range(3):
         frame = signer.seal(KEY_EXPR, b"message %d" % counter)
         assert frame == reference_frame(key, KEY_EXPR, b"message %d" % counter, 1234, counter)
@@ -55,8 +61,9 @@ def test_frames_are_what_the_docstring_says_and_open_to_their_message():
 
 
 def test_any_change_to_a_frame_or_its_key_is_refused():
-    key = new_key()
-    frame = Signer(key, sender=99).seal(KEY_EXPR, b"DL\x03 a torque command")
+    ring = Keyring("run 1", new_key())
+    key = ring.key(KEY_EXPR)
+    frame = Signer(ring, sender=99).seal(KEY_EXPR, b"DL\x03 a torque command")
     rng = np.random.default_rng(5)
     for i in range(len(frame)):  # every byte, one bit flipped: message, sender, counter or tag
         bad = bytearray(frame)
@@ -66,7 +73,8 @@ def test_any_change_to_a_frame_or_its_key_is_refused():
     assert reason(Verifier(key, KEY_EXPR), frame + b"\0") == "auth"
     assert reason(Verifier(key, KEY_EXPR), b"") == "auth"
     assert reason(Verifier(key, "delaylab/arm0/torque/raw"), frame) == "auth"  # moved to another key
-    assert reason(Verifier(new_key(), KEY_EXPR), frame) == "auth"  # another run's key
+    assert reason(Verifier(new_key(), KEY_EXPR), frame) == "auth"  # another master's key
+    assert reason(Verifier(Keyring("run 2", ring.master).key(KEY_EXPR), KEY_EXPR), frame) == "auth"  # another run
     assert reason(Verifier(key, KEY_EXPR), frame) is None
 
 
@@ -140,7 +148,7 @@ def test_incarnations_increase_when_the_wall_clock_steps_back(tmp_path, monkeypa
     got = [process.next_incarnation(tmp_path) for _ in range(4)]
     assert got == [5_000, 5_001, 5_002, 9_000]
     verifier = Verifier(new_key(), KEY_EXPR)
-    key = verifier.run_key
+    key = verifier.key
     # Each later incarnation takes over the key; none is refused as older than the one before it.
     assert [reason(verifier, reference_frame(key, KEY_EXPR, b"x", s, 0)) for s in got] == [None] * 4
 
@@ -156,18 +164,57 @@ def test_without_a_key_frames_carry_no_tag_and_nothing_is_refused_as_a_replay():
 def test_key_files(tmp_path):
     path = write_key(tmp_path / "run.key")
     assert stat.S_IMODE(path.stat().st_mode) == 0o600
-    key = read_key(path)
-    assert len(key) == KEY_BYTES and key != read_key(write_key(tmp_path / "other.key"))
+    ring = read_key(path)
+    assert len(ring.master) == KEY_BYTES and ring.run_id and ring != read_key(write_key(tmp_path / "other.key"))
     write_key(path)  # replaced, still private
-    assert read_key(path) != key and stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert read_key(path) != ring and stat.S_IMODE(path.stat().st_mode) == 0o600
+    # A process's own file: its derived keys, no master.
+    mine = ring.only([KEY_EXPR])
+    assert read_key(write_keyring(tmp_path / "cloud.key", mine)) == mine and mine.master is None
+    assert mine.key(KEY_EXPR) == ring.key(KEY_EXPR) and mine.key("delaylab/arm0/epoch") is None
     os.chmod(path, 0o644)
     with pytest.raises(KeyFileError, match="readable by others"):
         read_key(path)
-    (tmp_path / "short.key").write_text("abcd\n")
+    (tmp_path / "short.key").write_text('{"run_id": "r", "master": "abcd"}\n')
     os.chmod(tmp_path / "short.key", 0o600)
-    with pytest.raises(KeyFileError, match="2 bytes"):
+    with pytest.raises(KeyFileError, match="master: 2 bytes"):
         read_key(tmp_path / "short.key")
+    (tmp_path / "hex.key").write_text(ring.master.hex() + "\n")
+    os.chmod(tmp_path / "hex.key", 0o600)
+    with pytest.raises(KeyFileError, match="not a key file"):
+        read_key(tmp_path / "hex.key")
     with pytest.raises(KeyFileError, match="missing.key"):
         read_key(tmp_path / "missing.key")
     cli = subprocess.run([sys.executable, "-m", "delaylab.runtime.auth", str(tmp_path / "cli.key")], timeout=60)
-    assert cli.returncode == 0 and len(read_key(tmp_path / "cli.key")) == KEY_BYTES
+    assert cli.returncode == 0 and len(read_key(tmp_path / "cli.key").master) == KEY_BYTES
+
+
+def test_each_role_holds_only_the_keys_of_what_it_signs_and_checks():
+    """A process given its role's keys cannot make a frame that another role's key expression accepts: the
+    cloud cannot command the robot past the shim, the robot cannot feed the cloud, and a fleet's robot cannot
+    speak for another robot."""
+    from delaylab.edges.transport import key_expressions
+
+    master = Keyring("run 1", new_key())
+    fleet = [key_expressions(r) for r in ("arm0", "arm1")]
+    rings = {"robot": role_keyring(master, "robot", fleet[:1]), "shim": role_keyring(master, "shim", fleet),
+             "cloud": role_keyring(master, "cloud", fleet)}
+    every = [getattr(k, name) for k in fleet for name in ("joint_state_raw", "joint_state", "torque_raw", "torque",
+                                                          "epoch")]
+    for role, ring in rings.items():
+        may_sign = {getattr(k, n) for k in (fleet[:1] if role == "robot" else fleet) for n in ROLE_KEYS[role]["signs"]}
+        checks = {getattr(k, n) for k in (fleet[:1] if role == "robot" else fleet) for n in ROLE_KEYS[role]["checks"]}
+        assert set(ring.keys) == may_sign | checks and ring.master is None
+        for target in every:
+            if target in may_sign | checks:
+                continue
+            # Whatever key it holds, its frames on a key expression it has no key for are refused.
+            genuine = Verifier(master.key(target), target)
+            for held in ring.keys.values():
+                forged = Signer(Keyring("run 1", None, {target: held}), 2**62).seal(target, b"m" * 40)
+                assert reason(genuine, forged) == "auth", (role, target)
+            with pytest.raises(KeyError):
+                Signer(ring, 1).seal(target, b"m")
+    # The cloud signs its robots' commands for the shim, never the robot's own command key.
+    assert fleet[0].torque_raw in rings["cloud"].keys and fleet[0].torque not in rings["cloud"].keys
+    assert fleet[1].torque not in rings["robot"].keys and fleet[1].joint_state_raw not in rings["robot"].keys

@@ -22,23 +22,26 @@ import pytest
 from delaylab.core.messages import JointState, TorqueCommand
 from delaylab.edges.transport import Inbox, Link, key_expressions, make_config
 from delaylab.edges.wire import Epoch, decode, encode
-from delaylab.runtime.auth import Signer, Verifier, write_key
+from delaylab.runtime.auth import Keyring, Signer, Verifier, read_key, write_key
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "scenarios" / "paper.yaml"
 KEYS = key_expressions("arm0")
-WIRE_REASONS = {"truncated", "trailing", "magic", "version", "kind", "robot_id", "dof", "non_finite"}
+# What the fuzzer's buffers are refused for: a buffer of another length than the key's frames for its size,
+# before it is decoded (so the decoder's "truncated" and "trailing" are seldom reached by these mutants); the
+# rest by the decoder.
+WIRE_REASONS = {"size", "magic", "version", "kind", "robot_id", "dof", "non_finite"}
 
 
-def keyed(tmp_path: Path) -> tuple[Path, bytes]:
-    """A run key for the processes (--key-file) and the fuzzer."""
+def keyed(tmp_path: Path) -> tuple[Path, Keyring]:
+    """A run's master key for the processes (--key-file) and the fuzzer."""
     path = write_key(tmp_path / "run.key")
-    return path, bytes.fromhex(path.read_text())
+    return path, read_key(path)
 
 
-def opened(key: bytes, key_expr: str, frame: bytes):
+def opened(keyring: Keyring, key_expr: str, frame: bytes):
     """The message in a frame the processes published."""
-    return decode(Verifier(key, key_expr).open(frame)[0])
+    return decode(Verifier(keyring.key(key_expr), key_expr).open(frame)[0])
 
 
 def peer_config(connect: list[str]):
@@ -91,7 +94,7 @@ def spawn(module: str, out: Path, *args: str) -> subprocess.Popen:
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
-def wait_epoch(inbox: Inbox, key: bytes, timeout: float = 30.0) -> float:
+def wait_epoch(inbox: Inbox, key: Keyring, timeout: float = 30.0) -> float:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         for payload in inbox.drain():
@@ -199,10 +202,10 @@ def test_fuzzed_measurements_never_reach_the_cloud_predictors(tmp_path):
     assert len(ticks["t"]) > 2500 and (ticks["tau_cmd"] == 0).all() and len(ticks["arrival_t"]) == 0
     assert taus and all((tau == 0).all() for tau in taus)
     shim_status = json.loads((tmp_path / "shim.json").read_text())
-    assert WIRE_REASONS | {"future"} <= set(shim_status["drops"]), shim_status["drops"]
-    # The shim is the network: of the measurements it forwards only the well-formed stale ones (which the
-    # cloud then refuses); on the command channel the one valid TorqueCommand per round goes through.
+    assert WIRE_REASONS | {"future", "stale"} <= set(shim_status["drops"]), shim_status["drops"]
+    # The shim is the network: it forwards none of the fuzzed measurements (the well-formed ones are 50 s old,
+    # past realtime.shim_max_age_s: stale); on the command channel the one valid TorqueCommand per round goes
+    # through.
     forwarded = np.load(tmp_path / "shim.npz")
-    measurement = forwarded["channel"] == 0
-    assert measurement.any() and (forwarded["t_sample"][measurement] < forwarded["t_in"][measurement] - 50).all()
+    assert not (forwarded["channel"] == 0).any()
     assert 0 < dropped_warnings(cloud_err) <= 8

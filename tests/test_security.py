@@ -25,7 +25,7 @@ import pytest
 from delaylab.core.messages import JointState, TorqueCommand
 from delaylab.edges.transport import Link, key_expressions, make_config
 from delaylab.edges.wire import Epoch, decode, encode
-from delaylab.runtime.auth import Signer, new_key, write_key
+from delaylab.runtime.auth import Keyring, Signer, new_key, write_key
 from tests.test_realtime import robot_time, wait_for
 from tests.test_restarts import status, up
 
@@ -35,6 +35,7 @@ KEYS = key_expressions("arm0")
 ROGUE_TAU = np.array([7.5, -7.5])  # torques the cloud never commands
 FAKE_Q = np.array([0.9, -0.9])  # positions the robot never reaches
 ROLES = ("robot", "shim", "cloud")
+COUNTED_AS = {"auth": ("auth", "size"), "replay": ("replay",)}  # an expected reason: the drops that count for it
 
 
 def counts(out: Path, stem: str) -> dict:
@@ -63,7 +64,7 @@ def forged(message: bytes, i: int) -> bytes:
         return message
     if kind == 1:
         return message + struct.pack("<QQ", 2**63 - 1, i) + os.urandom(32)
-    return Signer(new_key(), 2**63 - 1).seal(KEYS.torque, message)
+    return Signer(Keyring("another run", new_key()), 2**63 - 1).seal(KEYS.torque, message)
 
 
 def flood(link: Link, key: str, payloads: list[bytes], rate_hz: float = 2000.0) -> None:
@@ -154,7 +155,8 @@ def test_a_rogue_session_cannot_command_feed_or_set_the_epoch_and_is_counted(tmp
             before = {role: counts(out, role) for role in expect}
             flood(rogue, key, payloads)
             time.sleep(0.6)  # the processes' checkpoints (every 0.1 s)
-            got = {role: counts(out, role).get(reason, 0) - before[role].get(reason, 0)
+            # A forged frame of the wrong length is refused for it (size) before its tag is checked (auth).
+            got = {role: sum(counts(out, role).get(r, 0) - before[role].get(r, 0) for r in COUNTED_AS[reason])
                    for role, reason in expect.items()}
             figures.append((name or figures[-1][0], key, len(payloads), got, expect))
         assert robot_time(out) > 0, "the run ended before the attacks did"
@@ -182,7 +184,9 @@ def test_a_rogue_session_cannot_command_feed_or_set_the_epoch_and_is_counted(tmp
     assert status(out, "shim")["epoch_unix_s"] == status(out, "cloud")["epoch_unix_s"] == epoch
     assert m["robot"]["watchdog_safe_s"] < 0.3 and m["receiver"]["rejected"] == 0
     refused = m["realtime"]["refused"]
-    assert refused["auth"] == sum(sent for _, _, sent, _, e in figures for r in e.values() if r == "auth")
+    assert refused["auth"] + refused["size"] == sum(sent for _, _, sent, _, e in figures for r in e.values()
+                                                    if r == "auth")
+    assert refused["size"] > 0  # the bare messages of forged()
     assert refused["replay"] == sum(sent for _, _, sent, _, e in figures for r in e.values() if r == "replay")
     # Logged at most once a second by each process (and at least once).
     for role in ROLES:
@@ -277,3 +281,136 @@ def test_sessions_listen_nowhere_and_never_scout_unless_told(tmp_path):
     assert json.loads(told.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
     with pytest.raises(ValueError, match="listens nowhere"):
         run_router([], [], str(path))
+
+
+def lateness_p99(out: Path, lo: float, hi: float) -> float:
+    """The robot's tick lateness p99 [s] over its steps in [lo, hi) of run time (its rows)."""
+    robot = np.load(out / "robot.npz")
+    t = robot["t"]
+    return float(np.percentile(robot["lateness"][(t >= lo) & (t < hi)], 99))
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
+def test_a_flood_without_the_key_costs_the_robot_no_lateness_and_applies_nothing(tmp_path):
+    """A rogue floods the robot's and the cloud's keys: for 10 s with frames of the right length and a made-up
+    tag, at up to 20 kHz (each costs a hash), then for 3 s with 1 MB frames as fast as it can (zenoh drops them
+    before reassembly).  Over the first, the robot's tick lateness p99 stays within 2x that of an unflooded
+    run of the same length, measured here first; no rogue frame is applied in either.  The second is
+    reported, not bounded: its cost is the kernel's and zenoh's receiving hundreds of MB/s, before any of
+    delaylab's code (measured 4.6 ms -> 22 ms p99 on a 2-core VM); only keeping the rogue off the port (mutual
+    TLS, a firewall) prevents that.
+
+    The rogue runs under normal scheduling, as a process without privileges would: beside the run's SCHED_FIFO
+    threads on this 2-core VM it reaches about 1 kHz of the 20 kHz it asks for (a rogue in SCHED_FIFO would
+    share the kernel's real-time budget with the run, and its throttling delays the robot by tens of ms
+    whatever the frames are)."""
+    sets = ["duration_s=16", "metrics.transient_s=2"]
+    quiet = tmp_path / "quiet"
+    run = up(quiet, sets)
+    _, err = run.communicate(timeout=120)
+    assert run.returncode == 0, err[-3000:]
+
+    out = tmp_path / "flooded"
+    run = up(out, sets)
+    sent = {"small": 0, "big": 0}
+    windows = {}
+    try:
+        wait_for(lambda: robot_time(out) > 1.5, 60, "the robot's clock")
+        rogue = rogue_session(out)
+        epoch = status(out, "robot")["epoch_unix_s"]
+        t = time.time() - epoch
+        small = {KEYS.torque: forged(encode(TorqueCommand("arm0", 2**40, t, t, ROGUE_TAU, 2**63 - 1)), 1),
+                 KEYS.joint_state: forged(encode(JointState("arm0", 2**40, t, t, FAKE_Q)), 1)}
+        big = os.urandom(1_000_000)
+
+        def flood_for(seconds: float, name: str, frames_per_ms: int, payloads: dict) -> None:
+            start = time.time() - epoch  # the run's time
+            until = time.monotonic() + seconds
+            while time.monotonic() < until:
+                for _ in range(frames_per_ms):
+                    for key, frame in payloads.items():
+                        rogue.publish(key, frame)
+                        sent[name] += 1
+                if frames_per_ms:
+                    time.sleep(0.001)
+            windows[name] = (start, time.time() - epoch)
+
+        flood_for(10.0, "small", 10, small)  # 2 keys x 10 a millisecond: 20 kHz at most
+        flood_for(3.0, "big", 1, {k: big for k in small})
+        rogue.close()
+        _, err = run.communicate(timeout=120)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    m = json.loads((out / "metrics.json").read_text())
+    # The flood is a denial of service all the same: each frame's callback takes the cloud's GIL from its tick
+    # loop, which then ticks slower; where commands stop for the watchdog's timeout the robot goes safe, and
+    # more of that than metrics.max_safe_fraction makes the run unsafe (exit 1).  Safe, not commanded.
+    assert run.returncode in (0, 1) and m["verdict"] in ("ok", "unsafe") and m["partial"] is False, err[-3000:]
+    lo, hi = windows["small"][0] + 0.5, windows["small"][1]
+    baseline, flooded = lateness_p99(quiet, lo, hi), lateness_p99(out, lo, hi)
+    during_big = lateness_p99(out, *windows["big"])
+    print(f"\nrobot tick lateness p99 over [{lo:.1f}, {hi:.1f}) s: {baseline * 1e3:.3f} ms unflooded, "
+          f"{flooded * 1e3:.3f} ms under the small frames; {during_big * 1e3:.3f} ms under the 1 MB ones; sent {sent}; "
+          f"verdict {m['verdict']}, safe {m['safety']['safe_mode_fraction']:.1%} of the run")
+    assert sent["small"] > 5_000 and sent["big"] > 10
+    # Within 2x of the unflooded run's, with a floor for this VM's own noise: unflooded runs of the same
+    # length measured a p99 from 0.9 ms to 31 ms here (a host that deschedules the VM, the kernel's real-time
+    # throttling), so below 5 ms the difference is not the flood's.
+    assert flooded <= 2 * max(baseline, 0.005), (flooded, baseline)
+    robot = np.load(out / "robot.npz")
+    assert not np.isclose(robot["tau_cmd"], ROGUE_TAU).all(axis=1).any()
+    cloud = np.load(out / "cloud.npz")
+    assert not np.isclose(cloud["y"], FAKE_Q).all(axis=1).any()
+    assert m["realtime"]["refused"]["auth"] >= 0.9 * sent["small"]  # a few may have come before the keys' callbacks
+
+
+def key_file_of(out: Path, role: str) -> Path:
+    """The key file `up` gave the running process of ``role`` (its --key-file)."""
+    argv = Path(f"/proc/{status(out, role)['pid']}/cmdline").read_bytes().split(b"\0")
+    return Path(argv[argv.index(b"--key-file") + 1].decode())
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("realtime_kernels")
+def test_a_genuine_key_of_one_role_cannot_sign_for_another(tmp_path):
+    """With the cloud's own key file, commands straight to the robot (past the shim); with the robot's,
+    measurements to the cloud and commands to the shim: every frame refused and counted, none applied."""
+    from delaylab.runtime.auth import read_key
+
+    out = tmp_path / "rt"
+    run = up(out, ["duration_s=10", "metrics.transient_s=2"])
+    figures = []
+    try:
+        wait_for(lambda: robot_time(out) > 1.0, 60, "the robot's clock")
+        rings = {role: read_key(key_file_of(out, role)) for role in ("robot", "cloud")}
+        assert all(r.master is None for r in rings.values())  # derived keys only
+        rogue = rogue_session(out)
+        epoch = status(out, "robot")["epoch_unix_s"]
+        t = time.time() - epoch
+        command = encode(TorqueCommand("arm0", 2**40, t, t, ROGUE_TAU, 2**63 - 1))
+        measurement = encode(JointState("arm0", 2**40, t, t, FAKE_Q))
+        # (the role whose keys sign, the key expression, the message, the process that checks it)
+        attempts = [("cloud", KEYS.torque, command, "robot"), ("robot", KEYS.joint_state, measurement, "cloud"),
+                    ("robot", KEYS.torque_raw, command, "shim")]
+        for role, target, message, receiver in attempts:
+            assert target not in rings[role].keys
+            before = counts(out, receiver).get("auth", 0)
+            frames = [Signer(Keyring(rings[role].run_id, None, {target: key}), 2**63 - 1 - i).seal(target, message)
+                      for i, key in enumerate(rings[role].keys.values())] * 50
+            flood(rogue, target, frames)
+            time.sleep(0.6)
+            figures.append((role, target, receiver, len(frames), counts(out, receiver).get("auth", 0) - before))
+        rogue.close()
+        _, err = run.communicate(timeout=90)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 0, err[-3000:]
+    for role, target, receiver, sent, refused in figures:
+        assert refused == sent, (role, target, receiver, sent, refused)
+    robot = np.load(out / "robot.npz")
+    assert not np.isclose(robot["tau_cmd"], ROGUE_TAU).all(axis=1).any()
+    cloud = np.load(out / "cloud.npz")
+    assert not np.isclose(cloud["y"], FAKE_Q).all(axis=1).any()

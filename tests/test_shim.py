@@ -29,11 +29,12 @@ DELAY = 0.020  # the channel's constant delay [s]
 
 
 def lane(delay_from: str) -> Lane:
-    def accept(items, kind, now):
+    def accept(items, kind, now, max_age_s):
+        assert max_age_s == 1.0  # realtime.shim_max_age_s: the lane asks Member.accept to drop older samples
         return [(stamp - EPOCH, decode(payload), payload) for stamp, payload in items]
 
     member = SimpleNamespace(accept=accept, run_time=lambda: 0.0, epoch_unix_s=EPOCH, drops=Drops(logging.getLogger("t")),
-                             proc=SimpleNamespace(rt=SimpleNamespace(shim_delay_from=delay_from)))
+                             proc=SimpleNamespace(rt=SimpleNamespace(shim_delay_from=delay_from, shim_max_age_s=1.0)))
     robot = SimpleNamespace(member=member, channels=[Channel(ConstantDelay(DELAY)), None], inputs=("in", None),
                             outputs=("out", None))
     out = Lane(robot, 0, Scheduler())

@@ -86,6 +86,7 @@ class Lane:
         self.closed = False  # the shim's run has ended: its channels' counts are final
         self._backlog: list[tuple[float, bytes]] = []
         self._from_send = robot.member.proc.rt.shim_delay_from == "send"
+        self.max_age_s = robot.member.proc.rt.shim_max_age_s  # older on arrival: dropped as stale
         self._last_from = -math.inf
 
     def start(self) -> None:
@@ -109,7 +110,7 @@ class Lane:
             return
         member, channel = self.member, self.channel
         from_send = self._from_send
-        for t_in, msg, payload in member.accept(items, self.kind, member.run_time()):
+        for t_in, msg, payload in member.accept(items, self.kind, member.run_time(), self.max_age_s):
             # Never from later than the arrival (a stamp ahead of the shim's clock would hold this message, and,
             # through the next line, every later one); nondecreasing, as channels need (zenoh may run callbacks
             # on several threads).

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from delaylab import scenario as scenario_mod
 from delaylab.edges import telemetry
-from delaylab.edges.transport import make_config
+from delaylab.edges.transport import key_expressions, make_config
 from delaylab.results.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, run_exit_code
 from delaylab.runners.collect import clear_outputs, collect_run, merge_recordings
 from delaylab.runners.progress import ProgressLine
@@ -166,8 +166,16 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
     common = [str(scenario_path), *(f"--set={o}" for o in overrides), "--out", str(out), "--run-id", run_id]
     # The run's key, in a folder only this user can enter; gone with the run (a guard removes it if `up` is killed).
     key_dir = Path(tempfile.mkdtemp(prefix="delaylab-key-"))
+    # Each process gets the keys of what it signs and checks, and no others (auth.ROLE_KEYS).
+    key_files = {}
     if rt.authenticate:
-        common += ["--key-file", str(auth.write_key(key_dir / "run.key"))]
+        master = auth.Keyring(run_id, auth.new_key())
+        for name in names:
+            role, _, rid = name.partition(":")
+            served = [rid] if rid else [r.id for r in sc.fleet] or [sc.robot.id]
+            keyring = auth.role_keyring(master, role, [key_expressions(r) for r in served])
+            key_files[name] = ["--key-file", str(auth.write_keyring(key_dir / f"{name.replace(':', '-')}.key",
+                                                                     keyring))]
     if config:
         common += ["--zenoh-config", config]
     if viewer:
@@ -179,7 +187,8 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
 
     def start(name: str) -> Child:
         role, _, rid = name.partition(":")
-        cmd = [sys.executable, "-m", MODULES[role], *common, *flags[name], *(["--robot", rid] if rid else [])]
+        cmd = [sys.executable, "-m", MODULES[role], *common, *key_files.get(name, []), *flags[name],
+               *(["--robot", rid] if rid else [])]
         folder = out / rid if rid else out
         folder.mkdir(parents=True, exist_ok=True)
         return Child(name, cmd, folder / f"{role}.log", echo)

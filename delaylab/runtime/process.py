@@ -326,7 +326,9 @@ class Member:
     def subscribe_stamped(self, key: str, inbox) -> None:
         """Put ``(time.time() at arrival, message)`` in the inbox for each frame on ``key`` that passes
         :class:`auth.Verifier` (stamped before the check, on zenoh's thread); count and warn about the others."""
-        verifier = self._verifiers[key] = auth.Verifier(self.proc.run_key, key, self.message_size(key))
+        keyring = self.proc.keyring
+        verifier = self._verifiers[key] = auth.Verifier(None if keyring is None else self._key_to_check(key), key,
+                                                        self.message_size(key))
         now, put, check, drops = time.time, inbox.put, verifier.open, self.drops
 
         def on_frame(frame: bytes) -> None:
@@ -343,6 +345,12 @@ class Member:
 
         self.proc.link.subscribe(key, on_frame, verifier.frame_size, wrong_size)
 
+    def _key_to_check(self, key: str) -> bytes:
+        found = self.proc.keyring.key(key)
+        if found is None:
+            raise auth.KeyFileError(f"--key-file: holds no key to check {key} (a key file of another role?)")
+        return found
+
     def message_size(self, key: str) -> int:
         """The length of every wire message on this robot's ``key``."""
         name = self.key_names[key]
@@ -352,7 +360,8 @@ class Member:
 
     def epochs(self, inbox) -> list[float]:
         """The epochs in the robot's announcements received so far; anything else on the key is a counted drop,
-        and so is an epoch further ahead than the robot announces one (``future``): it would stop this process."""
+        and so is an epoch further ahead than the robot announces one (``future``: it would stop this process),
+        and an announcement sent longer ago than realtime.startup_timeout_s (``stale``)."""
         found = []
         rt = self.proc.rt
         for _, payload in inbox.drain():
@@ -366,6 +375,10 @@ class Member:
             elif msg.epoch_unix_s > time.time() + rt.start_lead_s + rt.future_tolerance_s:
                 self.drops.add("future", f"epoch {msg.epoch_unix_s:.6f} is {msg.epoch_unix_s - time.time():.3f} s "
                                f"ahead; the robot announces one {rt.start_lead_s:g} s ahead")
+            elif time.time() - (msg.epoch_unix_s + msg.t_send) > rt.startup_timeout_s:
+                # An announcement sent longer ago than a start may take: an old one replayed, not the robot's.
+                self.drops.add("stale", f"epoch announcement sent {time.time() - msg.epoch_unix_s - msg.t_send:.3f} s "
+                               f"ago (more than realtime.startup_timeout_s, {rt.startup_timeout_s:g} s)")
             else:
                 found.append(msg.epoch_unix_s)
         return found
@@ -418,7 +431,6 @@ class Process:
         self.out = Path(args.out) if args.out else Path("runs") / f"{self.sc.name}-rt"
         # This process among the incarnations of its role: a restarted one is later (see auth.Verifier).
         self.incarnation = next_incarnation(self.out)
-        self.run_id = args.run_id or f"{self.sc.name}-{uuid.uuid4().hex[:12]}"
         self.log = logging.getLogger(role)
         self.stop = threading.Event()
         all_members = scenario_mod.fleet_members(self.sc)
@@ -432,6 +444,11 @@ class Process:
         if role == "robot" and len(chosen) != 1:
             raise scenario_mod.ScenarioError(f"a robot process steps one robot: name it with --robot "
                                              f"(one of {', '.join(ids)})")
+        self.keyring = self._keyring(args.key_file) if self.rt.authenticate else None
+        # The run's id (the recording's): --run-id, else the key file's, else one of this process's own.  The
+        # keys are derived with the key file's run id, whatever this one is.
+        self.run_id = args.run_id or (self.keyring.run_id if self.keyring is not None else None) \
+            or f"{self.sc.name}-{uuid.uuid4().hex[:12]}"
         self.members = [Member(self, m, member_folder(self.out, self.sc, m)) for m in chosen]
         self.multi = bool(self.sc.fleet) and role != "robot"  # serves a fleet: has process-level files too
         if self.multi:
@@ -444,11 +461,9 @@ class Process:
         self.rec = None
         self._loggers: list = []
         self._checkpoints = threading.Thread(target=self._write_counts, name="counts", daemon=True)
-        self.run_key = self._run_key(args.key_file) if self.rt.authenticate else None
-        self.signer = auth.Signer(self.run_key, self.incarnation)
+        self.signer = auth.Signer(self.keyring, self.incarnation)
 
-    @staticmethod
-    def _run_key(key_file: str | None) -> bytes:
+    def _keyring(self, key_file: str | None) -> auth.Keyring:
         if key_file is None:
             raise ValueError("realtime.authenticate is on: give the run's key with --key-file FILE (`delaylab up` "
                              "makes one per run; `python -m delaylab.runtime.auth FILE` writes one), or "

@@ -57,6 +57,9 @@ class RealtimeSpec(_Strict):
     # its host) sees every CPU 100 % busy, so it is off unless asked for.  Linux only.
     idle_poll: bool = False
     future_tolerance_s: NonNegFloat = 0.05  # a message stamped further ahead than this is dropped (clock skew) [s]
+    # the shim drops a message whose sample is older than this when it arrives (a replayed one, or one held up
+    # by a stall: either way not the network the scenario emulates); honest arrivals are milliseconds old [s]
+    shim_max_age_s: PosFloat = 1.0
     log_rate_hz: PosFloat = 50.0  # live recording rate of each quantity [Hz]
     stop_grace_s: PosFloat = 5.0  # `up`: SIGTERM, then SIGKILL after this long [s]
     max_restarts: Annotated[int, Field(ge=0)] = 3  # `up` restarts a shim or cloud that exits mid-run this often
