@@ -326,6 +326,9 @@ needs_openssl = pytest.mark.skipif(
 
 def make_certs(out: Path) -> Path:
     subprocess.run(["bash", str(MAKE_CERTS), str(out)], check=True, capture_output=True, timeout=30)
+    # The CA's key is not among them: it was deleted once it had signed these two.
+    assert sorted(p.name for p in out.iterdir()) == ["ca.pem", "client.key", "client.pem", "router.key",
+                                                     "router.pem"]
     return out
 
 
