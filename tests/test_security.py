@@ -74,6 +74,14 @@ def flood(link: Link, key: str, payloads: list[bytes], rate_hz: float = 2000.0) 
             time.sleep(20 / rate_hz)
 
 
+def assert_none_applied(out: Path) -> None:
+    """The robot never commanded the rogue's torque, and the cloud never held its measurement."""
+    robot = np.load(out / "robot.npz")
+    assert not np.isclose(robot["tau_cmd"], ROGUE_TAU).all(axis=1).any()
+    cloud = np.load(out / "cloud.npz")
+    assert not np.isclose(cloud["y"], FAKE_Q).all(axis=1).any()
+
+
 def dropped_warnings(out: Path, role: str) -> list[float]:
     """Times of day [s] of the role's 'dropped' warnings, from its log."""
     times = []
@@ -175,12 +183,8 @@ def test_a_rogue_session_cannot_command_feed_or_set_the_epoch_and_is_counted(tmp
     for name, key, sent, got, expect in figures:
         for role, reason in expect.items():
             assert got[role] == sent, (name, role, reason, got, sent)
-    # None applied: the robot never commanded the rogue's torque, the cloud never held its measurement, and
-    # the shim and the cloud kept the robot's epoch.
-    robot = np.load(out / "robot.npz")
-    assert not np.isclose(robot["tau_cmd"], ROGUE_TAU).all(axis=1).any()
-    cloud = np.load(out / "cloud.npz")
-    assert not np.isclose(cloud["y"], FAKE_Q).all(axis=1).any()
+    # None applied, and the shim and the cloud kept the robot's epoch.
+    assert_none_applied(out)
     assert status(out, "shim")["epoch_unix_s"] == status(out, "cloud")["epoch_unix_s"] == epoch
     assert m["robot"]["watchdog_safe_s"] < 0.3 and m["receiver"]["rejected"] == 0
     refused = m["realtime"]["refused"]
@@ -359,10 +363,7 @@ def test_a_flood_without_the_key_costs_the_robot_no_lateness_and_applies_nothing
     # length measured a p99 from 0.9 ms to 31 ms here (a host that deschedules the VM, the kernel's real-time
     # throttling), so below 5 ms the difference is not the flood's.
     assert flooded <= 2 * max(baseline, 0.005), (flooded, baseline)
-    robot = np.load(out / "robot.npz")
-    assert not np.isclose(robot["tau_cmd"], ROGUE_TAU).all(axis=1).any()
-    cloud = np.load(out / "cloud.npz")
-    assert not np.isclose(cloud["y"], FAKE_Q).all(axis=1).any()
+    assert_none_applied(out)
     assert m["realtime"]["refused"]["auth"] >= 0.9 * sent["small"]  # a few may have come before the keys' callbacks
 
 
@@ -410,7 +411,4 @@ def test_a_genuine_key_of_one_role_cannot_sign_for_another(tmp_path):
     assert run.returncode == 0, err[-3000:]
     for role, target, receiver, sent, refused in figures:
         assert refused == sent, (role, target, receiver, sent, refused)
-    robot = np.load(out / "robot.npz")
-    assert not np.isclose(robot["tau_cmd"], ROGUE_TAU).all(axis=1).any()
-    cloud = np.load(out / "cloud.npz")
-    assert not np.isclose(cloud["y"], FAKE_Q).all(axis=1).any()
+    assert_none_applied(out)
