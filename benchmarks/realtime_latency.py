@@ -92,11 +92,13 @@ def udp_periodic(count: int, period_s: float) -> np.ndarray:
 
 
 def frame_cost(authenticate: bool, count: int = 20000) -> tuple[float, float]:
-    """Mean time to make one frame of a 2-joint state and to check it [s]."""
+    """Mean time to make one frame of a 2-joint state and to check it [s]: with the run's derived key for the
+    key expression and the length check before the tag, as the processes do."""
     keyring = Keyring("benchmark", new_key()) if authenticate else None
     key = keyring.key("delaylab/arm0/joint_state") if authenticate else None
-    signer, verifier = Signer(keyring, time.time_ns()), Verifier(key, "delaylab/arm0/joint_state")
     message = encode(JointState("arm0", 1, 0.5, 0.5, np.array([0.1, -0.2])))
+    signer = Signer(keyring, time.time_ns())
+    verifier = Verifier(key, "delaylab/arm0/joint_state", message_size=len(message))
     t0 = time.perf_counter()
     frames = [signer.seal("delaylab/arm0/joint_state", message) for _ in range(count)]
     t1 = time.perf_counter()
