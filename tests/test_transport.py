@@ -406,6 +406,20 @@ def test_example_mtls_configs_through_router(tmp_path, monkeypatch):
         })
         with pytest.raises(ConnectionError):
             Link(make_config(config_file=no_client_cert)).open()
+        # A client certificate of another CA (a certificate and key of its own, that the router's CA never
+        # signed) is refused too.
+        stranger = make_certs(tmp_path / "stranger")
+        wrong_ca = write_json5(tmp_path / "wrong_ca.json5", {
+            "mode": "client",
+            "connect": {"endpoints": ep},
+            "scouting": {"multicast": {"enabled": False}},
+            "transport": {"link": {"tls": {"root_ca_certificate": "scenarios/zenoh/certs/ca.pem",
+                                           "connect_private_key": str(stranger / "client.key"),
+                                           "connect_certificate": str(stranger / "client.pem"),
+                                           "enable_mtls": True}}},
+        })
+        with pytest.raises(ConnectionError):
+            Link(make_config(config_file=wrong_ca)).open()
     finally:
         router.send_signal(signal.SIGTERM)
         assert router.wait(timeout=10) == 0
