@@ -26,10 +26,13 @@ def summarise(m: dict) -> dict:
 
 
 def run_job(job) -> dict:
-    """A ``plan.RunJob`` run in lockstep and summarised; a run that raises gives its error instead."""
+    """A ``plan.RunJob`` run in lockstep and summarised; a run that raises, or whose plugin raised, gives its
+    error instead."""
     sc = scenario_mod.load(job.path, list(job.overrides))
     try:
         res = lockstep.run(sc)
     except Exception as exc:  # noqa: BLE001 - one method failing mid-run is reported, the others still measured
         return {"seed": sc.seed, "error": f"{type(exc).__name__}: {str(exc).strip()}".replace("\n", " ")}
+    if res.metrics.get("plugin_error"):  # a plugin that raised mid-run: its method's error, as any exception
+        return {"seed": sc.seed, "error": res.metrics["plugin_error"]["message"]}
     return summarise(res.metrics)

@@ -61,9 +61,12 @@ def shadow_overrides(methods, base: Scenario) -> tuple[str, ...]:
 
 
 def probe(path: str, overrides) -> None:
-    """A short run of the scenario: raises what the run raises."""
+    """A short run of the scenario: raises what the run raises, and a plugin's exception (which a run reports
+    as its verdict, plugin_error) as a RuntimeError with its message."""
     sc = scenario_mod.load(path, [*overrides, f"duration_s={PROBE_S!r}", "metrics.transient_s=0"])
-    lockstep.run(sc)
+    raised = lockstep.run(sc).metrics.get("plugin_error")
+    if raised:
+        raise RuntimeError(raised["message"])
 
 
 def runnable(path: str, base: Scenario, methods, overrides=()) -> tuple[list[Method], dict]:
