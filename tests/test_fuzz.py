@@ -27,10 +27,11 @@ from delaylab.runtime.auth import Keyring, Signer, Verifier, read_key, write_key
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "scenarios" / "paper.yaml"
 KEYS = key_expressions("arm0")
-# What the fuzzer's buffers are refused for: a buffer of another length than the key's frames for its size,
-# before it is decoded (so the decoder's "truncated" and "trailing" are seldom reached by these mutants); the
-# rest by the decoder.
-WIRE_REASONS = {"size", "magic", "version", "kind", "robot_id", "dof", "non_finite"}
+# What the fuzzer's buffers are refused for, every time: a buffer of another length than the key's frames for
+# its size, before it is decoded (the mutants of another robot id, dof or length: the decoder's "robot_id",
+# "dof", "truncated" and "trailing" are reached only by a random flip that keeps the length); the rest, of the
+# right length, by the decoder.
+WIRE_REASONS = {"size", "magic", "version", "kind", "non_finite"}
 
 
 def keyed(tmp_path: Path) -> tuple[Path, Keyring]:
