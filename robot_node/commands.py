@@ -4,9 +4,11 @@ Commands are ordered by (source, seq): the incarnation of the cloud that compute
 number.  An older command is never applied after a newer one, whatever order they arrive in, and a restarted
 cloud (a later incarnation, numbering from 0 again) is obeyed from its first command, whatever the watchdog
 timeout.  A command for another robot, of the wrong size or with non-finite torque is dropped; one not newer
-than the last applied, or older than the watchdog timeout, is stale.  When no fresh command has been accepted
-for ``watchdog_timeout`` the robot goes safe (zero torque, or -damping * qd) until fresh commands return, from
-any (source, seq): freshness (t_sample within the timeout) is what guards against old commands then.
+than the last applied, or older than the watchdog timeout, is stale.  The watchdog counts the age of the newest
+accepted command from its own stamp (t_sample), not from its arrival: when that command is ``watchdog_timeout``
+old the robot goes safe (zero torque, or -damping * qd) until fresh commands return, from any (source, seq):
+freshness (t_sample within the timeout) is what guards against old commands then.  So a command that arrives
+0.9 timeouts old holds the robot for the remaining 0.1, never for one more timeout.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ class RobotState(NamedTuple):
     inside_high: float
     cmd_seq: np.ndarray  # (1,) int64: seq of the newest accepted command; -1: none since start or safe mode
     cmd_source: np.ndarray  # (1,) int64: the source of that command; -1: none since start or safe mode
-    last_command_t: np.ndarray  # (1,) when the newest command was accepted [s]
+    last_command_t: np.ndarray  # (1,) the stamp of the newest accepted command, or the start; never after its arrival [s]
     safe: np.ndarray  # (1,) int64: 1 in safe mode
     safe_entries: np.ndarray  # (1,) int64
     safe_steps: np.ndarray  # (1,) int64: physics steps spent in safe mode
@@ -45,18 +47,23 @@ def new_robot_state(watchdog_timeout, safe_damping, tau_low, tau_high) -> RobotS
 
 @kernel(inline=True)
 def clamp_into(tau, r, out):
-    """out = tau limited to the actuators' range (np.clip's result, NaN kept); a copy when inside every range."""
-    lo, hi = tau[0], tau[0]
+    """out = tau limited to the actuators' range; a non-finite element (NaN or inf, as -damping * qd gives for a
+    velocity that is no longer a number) becomes zero torque, limited in turn, so nothing non-finite reaches ctrl.
+    A copy when every element is finite and inside every range (the common case, one pass)."""
+    lo, hi = np.inf, -np.inf
+    finite = True
     for v in tau:
-        lo = min(lo, v)
-        hi = max(hi, v)
-    if lo >= r.inside_low and hi <= r.inside_high:
+        finite = finite and v - v == 0.0  # False for NaN and +-inf
+        lo = v if v < lo else lo
+        hi = v if v > hi else hi
+    if finite and lo >= r.inside_low and hi <= r.inside_high:
         out[:] = tau
         return
     for i in range(tau.shape[0]):
         a = tau[i]
-        a = a if (a >= r.tau_low[i] or a != a) else r.tau_low[i]
-        out[i] = a if (a <= r.tau_high[i] or a != a) else r.tau_high[i]
+        a = a if a - a == 0.0 else 0.0
+        a = a if a >= r.tau_low[i] else r.tau_low[i]
+        out[i] = a if a <= r.tau_high[i] else r.tau_high[i]
 
 
 @kernel(inline=True)
@@ -74,7 +81,8 @@ def accept_command(r, source, seq, t_sample, tau, valid, now):
         return False
     r.cmd_source[0] = source
     r.cmd_seq[0] = seq
-    r.last_command_t[0] = now
+    # Its age counts from its stamp; a stamp ahead of the robot's clock (skew between hosts) counts from arrival.
+    r.last_command_t[0] = min(t_sample, now)
     r.safe[0] = 0
     return True
 

@@ -127,6 +127,69 @@ def test_watchdog_goes_safe_when_commands_stop_and_resumes(root):
     assert robot.counters()["watchdog_entries"] == 1
 
 
+@pytest.mark.parametrize("age", [0.9, 1.1])
+def test_the_watchdog_counts_a_commands_age_from_its_stamp(root, age):
+    """Commands delayed by 0.9 timeouts are applied and hold the robot only until their stamp is a timeout
+    old; commands delayed by 1.1 timeouts are never applied."""
+    from delaylab.core.messages import TorqueCommand
+    from robot_node.node import RobotNode
+    from robot_node.plant import Plant
+
+    timeout, dt = 0.1, 1e-3
+    robot = RobotNode("arm0", Plant(root / "models" / "arm2.xml"), watchdog_timeout=timeout)
+    robot.start(0.0)
+    tau, delay, last_sent = np.array([0.3, -0.2]), age * timeout, 0.2
+    sent = np.arange(0.0, last_sent + dt / 2, dt)
+    applied, safe = [], []
+    for k in range(700):
+        now = k * dt
+        inbox = [TorqueCommand("arm0", j, t, t, tau) for j, t in enumerate(sent) if abs(t + delay - now) < dt / 2]
+        robot.tick(now, inbox)
+        applied.append(np.array_equal(robot.tau_applied, tau))
+        safe.append(robot.safe)
+    applied, safe, t = np.array(applied), np.array(safe), np.arange(700) * dt
+    if age < 1:
+        # Held from the first arrival until the last command's stamp is a timeout old (0.3 s), not a timeout
+        # after its arrival (0.39 s).
+        assert applied[(t >= delay + dt) & (t <= last_sent + timeout - dt)].all()
+        assert safe[t > last_sent + timeout + dt].all() and not applied[t > last_sent + timeout + dt].any()
+    else:
+        assert not applied.any() and robot.counters()["stale_commands"] == len(sent)
+
+
+@pytest.mark.parametrize("action", ["zero", "damping"])
+def test_every_applied_torque_is_finite_and_within_its_limit(root, action):
+    """The safe actions and the clamp given NaN and inf velocities and commands: nothing non-finite reaches
+    MuJoCo's ctrl, and nothing beyond the actuators' limits."""
+    from delaylab.core.messages import TorqueCommand
+    from robot_node.commands import clamp_entry, new_robot_state, watchdog_entry
+    from robot_node.node import RobotNode
+    from robot_node.plant import Plant
+
+    plant = Plant(root / "models" / "arm2.xml")
+    lo, hi = plant.tau_low, plant.tau_high
+    bad = [np.nan, np.inf, -np.inf, 1e300, -1e300]
+    state = tuple(new_robot_state(0.01, 2.0 if action == "damping" else 0.0, lo, hi))
+    out = np.zeros(2)
+    for a in bad:
+        for b in bad + [0.5]:
+            for entry, args in ((watchdog_entry, (1.0, np.array([a, b]), out)), (clamp_entry, (np.array([a, b]), out))):
+                out[:] = 7.0
+                entry(state, *args)
+                assert np.isfinite(out).all() and (lo <= out).all() and (out <= hi).all(), (entry, a, b, out)
+    robot = RobotNode("arm0", plant, watchdog_timeout=0.005, safe_action=action, safe_damping=2.0)
+    robot.start(0.0)
+    # The velocity the robot's watchdog reads, as a run that has diverged has it (MuJoCo's own stays finite:
+    # given a NaN one, mj_step would warn and reset).
+    robot._qd = np.array([np.nan, np.inf])
+    for k in range(20):
+        now = k * 1e-3
+        robot.tick(now, [TorqueCommand("arm0", k, now, now, np.array([np.nan if k % 2 else np.inf, 1.0]))])
+        assert np.isfinite(robot.tau_applied).all() and np.isfinite(plant.tau_input).all()
+        assert (lo <= robot.tau_applied).all() and (robot.tau_applied <= hi).all()
+    assert robot.safe and robot.counters()["dropped_commands"] == 20
+
+
 def test_robot_drops_bad_and_stale_commands(root):
     from delaylab.core.messages import TorqueCommand
     from robot_node.node import RobotNode
@@ -170,7 +233,8 @@ def test_held_measurement_series_is_the_sampled_plant_position(paper_yaml):
 
 
 def test_robot_clamp_equals_np_clip(paper_yaml):
-    """The actuator clamp (robot_node.commands) against np.clip, NaN kept, inside and outside every range."""
+    """The actuator clamp (robot_node.commands) against np.clip of tau with its non-finite elements zeroed,
+    inside and outside every range."""
     from delaylab.scenario import build
     from robot_node.commands import clamp_entry, new_robot_state
 
@@ -181,7 +245,7 @@ def test_robot_clamp_equals_np_clip(paper_yaml):
     for tau in ([0.3, -0.2], [10.0, -10.0], [12.0, 0.0], [-1e300, 3.0], [np.inf, -np.inf], [np.nan, 1.0], [1.0, np.nan]):
         tau = np.array(tau)
         clamp_entry(state, tau, out)
-        np.testing.assert_array_equal(out, np.clip(tau, lo, hi))
+        np.testing.assert_array_equal(out, np.clip(np.where(np.isfinite(tau), tau, 0.0), lo, hi))
 
 
 def test_runs_of_whole_check_blocks_and_the_counts_schedule(paper_yaml):
