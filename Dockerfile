@@ -22,8 +22,13 @@ COPY cloud_node ./cloud_node
 RUN pip install --no-deps . && pip check
 COPY models ./models
 COPY scenarios ./scenarios
-# Compile the numba kernels at build: their cache (/root/.cache/delaylab/numba, keyed by the kernels' source,
-# not their path) is in the image, so containers start warm.  `delaylab warm` compiles what a scenario's
+# Containers run as an unprivileged user.  The folders compose mounts belong to it, so that the named volumes
+# made from them (each node's keys) do too.
+RUN useradd --create-home --uid 10001 delaylab \
+    && mkdir -p /runs /keys/robot /keys/shim /keys/cloud && chown -R delaylab:delaylab /runs /keys
+USER delaylab
+# Compile the numba kernels at build, as that user: their cache (/home/delaylab/.cache/delaylab/numba, keyed by
+# the kernels' source, not their path) is in the image, so containers start warm.  `delaylab warm` compiles what a scenario's
 # lockstep run and its real-time processes call.  A host whose CPU differs from the build machine's compiles
 # them again on first use.
 RUN delaylab warm scenarios/paper.yaml

@@ -4,10 +4,14 @@
 # (the browser reaches the viewer's gRPC proxy on the published port 9876).
 # Per-process files land in ./runs/compose; `collect` writes metrics.json, timeseries.npz and
 # recording.rrd there once robot, shim and cloud have finished (`clear` empties it first).
-# Every message is authenticated with a fresh key per `up` (`key` writes it into the `keys` volume, which
-# only the three nodes mount), so a process that reaches the router cannot command the robot.  The viewer's
-# ports are published on the host's loopback only; the router's on none (the nodes reach it on compose's
-# network).
+# Every message is authenticated with fresh keys per `up`: `key` derives each node's own keys (those of what
+# its role signs and checks) and writes them into a volume that only that node mounts; the run's master key is
+# written nowhere.  So a process that reaches the router cannot command the robot, and neither can the robot
+# or the cloud container (only the shim's keys sign what the robot obeys).  The viewer's ports are published
+# on the host's loopback only; the router's on none (the nodes reach it on compose's network).
+# Every service runs as the image's unprivileged user `delaylab` (uid 10001), but `clear`, which runs as root
+# only to empty ./runs/compose and hand it to that user (Docker creates a missing bind-mounted folder as
+# root).  rtprio lets the unprivileged nodes and router take SCHED_FIFO where the host allows it.
 # tests/test_compose.py runs these same commands on loopback, so keep them in list form.
 version: "3.8"  # read by docker-compose 1.x; Compose v2 ignores it
 
@@ -17,9 +21,8 @@ x-image: &image
 
 x-node: &node
   <<: *image
-  volumes:
-    - ./runs/compose:/runs
-    - keys:/keys:ro
+  ulimits:
+    rtprio: 95
   depends_on:
     clear:
       condition: service_completed_successfully
@@ -33,18 +36,23 @@ x-node: &node
 services:
   clear:
     <<: *image
+    user: root
     volumes:
       - ./runs/compose:/runs
-    command: ["python", "-m", "delaylab.realtime", "clear", "--out", "/runs"]
+    command: ["python", "-m", "delaylab.realtime", "clear", "--out", "/runs", "--owner", "delaylab"]
 
   key:
     <<: *image
     volumes:
-      - keys:/keys
-    command: ["python", "-m", "delaylab.runtime.auth", "/keys/run.key"]
+      - keys-robot:/keys/robot
+      - keys-shim:/keys/shim
+      - keys-cloud:/keys/cloud
+    command: ["python", "-m", "delaylab.realtime", "keys", "scenarios/paper.yaml", "--out", "/keys"]
 
   router:
     <<: *image
+    ulimits:
+      rtprio: 95
     # --low-latency as the scenario's realtime.zenoh_low_latency (default true): every session of a run must agree.
     # 0.0.0.0 inside its container: reachable on compose's network, published on no host port.
     # Its I/O threads forward every hop: SCHED_FIFO 45 as the nodes' (realtime.io_priority), where the host allows.
@@ -60,12 +68,18 @@ services:
 
   robot:
     <<: *node
+    volumes:
+      - ./runs/compose:/runs
+      - keys-robot:/keys:ro  # its own keys only
     command: ["python", "-m", "robot_node", "scenarios/paper.yaml", "--key-file", "/keys/run.key",
               "--mode", "client", "--connect", "tcp/router:7447",
               "--out", "/runs", "--run-id", "paper-compose", "--viewer", "rerun+http://viewer:9876/proxy"]
 
   shim:
     <<: *node
+    volumes:
+      - ./runs/compose:/runs
+      - keys-shim:/keys:ro  # its own keys only
     restart: on-failure
     command: ["python", "-m", "delaylab.shim", "scenarios/paper.yaml", "--key-file", "/keys/run.key",
               "--mode", "client", "--connect", "tcp/router:7447",
@@ -73,6 +87,9 @@ services:
 
   cloud:
     <<: *node
+    volumes:
+      - ./runs/compose:/runs
+      - keys-cloud:/keys:ro  # its own keys only
     restart: on-failure
     command: ["python", "-m", "cloud_node", "scenarios/paper.yaml", "--key-file", "/keys/run.key",
               "--mode", "client", "--connect", "tcp/router:7447",
@@ -91,5 +108,7 @@ services:
         condition: service_completed_successfully
     command: ["python", "-m", "delaylab.realtime", "collect", "scenarios/paper.yaml", "--out", "/runs"]
 
-volumes:
-  keys: {}  # the run's key, written by `key`; not a host folder
+volumes:  # each node's keys, written by `key`; not host folders
+  keys-robot: {}
+  keys-shim: {}
+  keys-cloud: {}

@@ -1,4 +1,4 @@
-"""``python -m delaylab.realtime collect|clear``: :mod:`delaylab.runners.collect` (a stable entry point); and
+"""``python -m delaylab.realtime collect|clear|keys``: :mod:`delaylab.runners.collect` (a stable entry point); and
 ``guard``, which `up` runs (:mod:`delaylab.runners.guard`; it imports the rest only if `up` dies)."""
 
 import sys

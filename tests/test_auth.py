@@ -8,6 +8,7 @@ import stat
 import struct
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +32,7 @@ from delaylab.runtime.auth import (
 )
 
 KEY_EXPR = "delaylab/arm0/torque"
+REPO = Path(__file__).resolve().parents[1]
 
 
 def reference_frame(key: bytes, key_expr: str, message: bytes, sender: int, counter: int) -> bytes:
@@ -218,3 +220,45 @@ def test_each_role_holds_only_the_keys_of_what_it_signs_and_checks():
     # The cloud signs its robots' commands for the shim, never the robot's own command key.
     assert fleet[0].torque_raw in rings["cloud"].keys and fleet[0].torque not in rings["cloud"].keys
     assert fleet[1].torque not in rings["robot"].keys and fleet[1].joint_state_raw not in rings["robot"].keys
+
+
+def test_the_keys_tool_gives_each_process_its_own_keys_in_a_folder_of_its_own(tmp_path):
+    """`python -m delaylab.realtime keys` (compose's `key` service): each process's keys, as `up` gives them,
+    in a folder only its owner enters, one per process (a fleet's robots each their own); no master anywhere."""
+    from delaylab import scenario
+    from delaylab.edges.transport import key_expressions
+
+    fleet = scenario.load(REPO / "scenarios" / "fleet4.yaml")
+    ids = [r.id for r in fleet.fleet]
+    res = subprocess.run([sys.executable, "-m", "delaylab.realtime", "keys", str(REPO / "scenarios" / "fleet4.yaml"),
+                          "--out", str(tmp_path)], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    folders = {p.name for p in tmp_path.iterdir()}
+    assert folders == {f"robot-{i}" for i in ids} | {"shim", "cloud"}
+    rings = {name: read_key(tmp_path / name / "run.key") for name in folders}
+    assert len({ring.run_id for ring in rings.values()}) == 1 and all(r.master is None for r in rings.values())
+    for name in folders:
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o700
+        assert "master" not in (tmp_path / name / "run.key").read_text()
+    every = [key_expressions(i) for i in ids]
+    for i, k in zip(ids, every):
+        names = ROLE_KEYS["robot"]["signs"] + ROLE_KEYS["robot"]["checks"]
+        assert set(rings[f"robot-{i}"].keys) == {getattr(k, n) for n in names}
+    for role in ("shim", "cloud"):
+        names = ROLE_KEYS[role]["signs"] + ROLE_KEYS[role]["checks"]
+        assert set(rings[role].keys) == {getattr(k, n) for k in every for n in names}
+    # The keys agree: what the cloud signs for arm1's shim lane, the shim checks with the same key.
+    lane = every[1].torque_raw
+    assert rings["cloud"].keys[lane] == rings["shim"].keys[lane]
+
+
+def test_clear_hands_the_folder_to_a_user_and_refuses_an_unknown_one(tmp_path):
+    import pwd
+
+    me = pwd.getpwuid(os.getuid()).pw_name
+    run = lambda *a: subprocess.run([sys.executable, "-m", "delaylab.realtime", "clear", *a],  # noqa: E731
+                                    capture_output=True, text=True, timeout=60)
+    assert run("--out", str(tmp_path / "runs"), "--owner", me).returncode == 0
+    assert (tmp_path / "runs").stat().st_uid == os.getuid()
+    bad = run("--out", str(tmp_path / "runs"), "--owner", "no-such-user-here")
+    assert bad.returncode == 2 and "--owner: no user 'no-such-user-here'" in bad.stderr

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import pwd
 import shutil
 import signal
 import socket
@@ -56,8 +57,11 @@ def test_compose_file_validates_and_wires_the_run():
     grpc, web = flag(viewer, "--port")[0], flag(viewer, "--web-viewer-port")[0]
     assert set(svc["viewer"]["ports"]) == {f"127.0.0.1:{web}:{web}", f"127.0.0.1:{grpc}:{grpc}"}
     assert all(str(port).startswith("127.0.0.1:") for s in svc.values() for port in s.get("ports", []))
-    # A fresh key per run, in a volume only the nodes mount.
-    assert svc["key"]["command"] == ["python", "-m", "delaylab.runtime.auth", "/keys/run.key"]
+    # Fresh keys per run: each node's own, in a volume only that node mounts.
+    assert svc["key"]["command"] == ["python", "-m", "delaylab.realtime", "keys", "scenarios/paper.yaml", "--out",
+                                     "/keys"]
+    assert sorted(svc["key"]["volumes"]) == sorted(f"keys-{role}:/keys/{role}" for role in NODES)
+    assert set(yaml.safe_load(COMPOSE.read_text())["volumes"]) == {f"keys-{role}" for role in NODES}
     for role, module in NODES.items():
         command = svc[role]["command"]
         assert command[:3] == ["python", "-m", module]
@@ -65,15 +69,23 @@ def test_compose_file_validates_and_wires_the_run():
         assert flag(command, "--connect") == ["tcp/router:7447"] and flag(command, "--mode") == ["client"]
         assert flag(command, "--viewer") == [f"rerun+http://viewer:{grpc}/proxy"]
         assert flag(command, "--run-id") == ["paper-compose"] and flag(command, "--out") == ["/runs"]
-        assert flag(command, "--key-file") == ["/keys/run.key"] and "keys:/keys:ro" in svc[role]["volumes"]
+        assert flag(command, "--key-file") == ["/keys/run.key"]
+        assert [v for v in svc[role]["volumes"] if "keys" in v] == [f"keys-{role}:/keys:ro"]
         assert svc["collect"]["volumes"][0] in svc[role]["volumes"]
         assert svc[role]["depends_on"]["key"]["condition"] == "service_completed_successfully"
-    assert not any("keys" in v for name in ("router", "viewer", "collect") for v in svc[name].get("volumes", []))
+    assert not any("keys" in v for name in ("router", "viewer", "collect", "clear")
+                   for v in svc[name].get("volumes", []))
+    # Unprivileged: every service runs as the image's user, but `clear`, which only hands ./runs/compose to it.
+    assert [name for name, s in svc.items() if "user" in s] == ["clear"] and svc["clear"]["user"] == "root"
+    assert flag(svc["clear"]["command"], "--owner") == ["delaylab"]
     assert set(svc["collect"]["depends_on"]) == set(NODES)
     dockerfile = (REPO / "Dockerfile").read_text()
     assert "FROM python:3.11-slim" in dockerfile and "RUN pip install --no-deps . && pip check" in dockerfile
     # The dependencies' layer comes before any source is copied, at the constraints' versions.
     assert dockerfile.index("-c constraints.txt") < dockerfile.index("COPY delaylab")
+    # The user is made and taken before the kernels are compiled, so that their cache is in its home.
+    assert "useradd --create-home --uid 10001 delaylab" in dockerfile
+    assert dockerfile.index("\nUSER delaylab\n") < dockerfile.index("RUN delaylab warm")
 
 
 @pytest.mark.usefixtures("realtime_kernels")
@@ -85,10 +97,13 @@ def test_compose_commands_run_on_loopback(tmp_path):
         pytest.skip("no rerun binary")
     mapping = {"tcp/0.0.0.0:7447": f"tcp/127.0.0.1:{router}", "tcp/router:7447": f"tcp/127.0.0.1:{router}",
                "rerun+http://viewer:9876/proxy": f"rerun+http://127.0.0.1:{grpc}/proxy", "/runs": str(tmp_path),
-               "/keys/run.key": str(tmp_path / "run.key"), "python": sys.executable, "rerun": rerun}
+               "/keys": str(tmp_path / "keys"), "python": sys.executable, "rerun": rerun,
+               "delaylab": pwd.getpwuid(os.getuid()).pw_name}  # the image's user: here, whoever runs the test
 
     def local(name: str) -> list[str]:
-        command = [mapping.get(word, word) for word in svc[name]["command"]]
+        # Each node's /keys is its own volume, written by `key` into its folder of /keys.
+        own = {"/keys/run.key": str(tmp_path / "keys" / name / "run.key")} if name in NODES else {}
+        command = [own.get(word, mapping.get(word, word)) for word in svc[name]["command"]]
         if name == "viewer":
             command[command.index("--port") + 1] = str(grpc)
             command[command.index("--web-viewer-port") + 1] = str(web)
@@ -104,7 +119,10 @@ def test_compose_commands_run_on_loopback(tmp_path):
     (tmp_path / "robot.json").write_text("{}")  # a previous run's file, which `clear` must remove
     assert subprocess.run(local("clear"), cwd=REPO, timeout=60).returncode == 0
     assert not (tmp_path / "robot.json").exists()
-    assert subprocess.run(local("key"), cwd=REPO, timeout=60).returncode == 0
+    assert subprocess.run(local("key"), cwd=REPO, timeout=60, capture_output=True).returncode == 0
+    for role in NODES:  # its own derived keys, never the master
+        held = json.loads((tmp_path / "keys" / role / "run.key").read_text())
+        assert "master" not in held and held["keys"] and oct((tmp_path / "keys" / role).stat().st_mode)[-3:] == "700"
     background = [start("router"), start("viewer")]
     try:
         nodes = {role: start(role) for role in NODES}

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import re
 import subprocess
 import sys
@@ -323,7 +324,8 @@ def merge_recordings(out: Path, robot_ids: Sequence[str] = ()) -> Path | None:
 
 
 def tool_main(argv: list[str] | None = None) -> int:
-    """``python -m delaylab.realtime collect|clear``: for runs whose processes were started by hand (or by compose)."""
+    """``python -m delaylab.realtime collect|clear|keys``: for runs whose processes were started by hand (or by
+    compose)."""
     p = argparse.ArgumentParser(prog="python -m delaylab.realtime")
     sub = p.add_subparsers(dest="command", required=True)
     c = sub.add_parser("collect", help="merge per-process files into metrics.json, timeseries.npz, recording.rrd")
@@ -333,12 +335,41 @@ def tool_main(argv: list[str] | None = None) -> int:
     c.add_argument("--quiet", action="store_true")
     k = sub.add_parser("clear", help="remove a previous run's files from a folder before starting the processes")
     k.add_argument("--out", required=True)
+    k.add_argument("--owner", metavar="USER", help="then give the folder to USER (made if missing), for processes "
+                   "that run as USER: compose's `clear`, the one service that runs as root (default: leave it)")
+    ks = sub.add_parser("keys", help="write a fresh run's keys, each process's own in a folder of its own "
+                        "(OUT/robot/run.key, OUT/shim/run.key, OUT/cloud/run.key; a fleet's robots OUT/robot-ID/); "
+                        "the master key is written nowhere")
+    ks.add_argument("scenario")
+    ks.add_argument("--out", required=True)
+    ks.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
     args = p.parse_args(argv)
+    if args.command == "keys":
+        from delaylab.runners.roles import write_role_keys  # derives the key expressions' keys: imports zenoh
+
+        try:
+            sc = scenario_mod.load(args.scenario, args.overrides)
+        except scenario_mod.ScenarioError as exc:
+            print(f"delaylab: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        for name, path in write_role_keys(sc, Path(args.out)).items():
+            print(f"{name}: {path}")
+        return EXIT_OK
     if args.command == "clear":
         # A fleet's robot folders are the subfolders holding a robot's status: never another run's results.
         out = Path(args.out)
         robots = [d.name for d in out.iterdir() if d.is_dir() and (d / "robot.json").exists()] if out.is_dir() else []
         clear_outputs(out, robots)
+        if args.owner:
+            import pwd
+
+            try:
+                user = pwd.getpwnam(args.owner)
+            except KeyError:
+                print(f"delaylab: --owner: no user {args.owner!r} here", file=sys.stderr)
+                return EXIT_BAD_INPUT
+            out.mkdir(parents=True, exist_ok=True)
+            os.chown(out, user.pw_uid, user.pw_gid)
         return EXIT_OK
     setup_logging(args.quiet)
     try:

@@ -27,10 +27,11 @@ from pathlib import Path
 
 from delaylab import scenario as scenario_mod
 from delaylab.edges import telemetry
-from delaylab.edges.transport import key_expressions, make_config
+from delaylab.edges.transport import make_config
 from delaylab.results.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, run_exit_code
 from delaylab.runners.collect import clear_outputs, collect_run, merge_recordings
 from delaylab.runners.progress import ProgressLine
+from delaylab.runners.roles import participants, process_name, role_keyrings
 from delaylab.runtime import auth, lifeline
 from delaylab.runtime.process import setup_logging
 from delaylab.scenario import build
@@ -142,16 +143,6 @@ def endpoints(rt: RealtimeSpec, ports: dict[str, int], names: Sequence[str] = RO
 MODULES = {"robot": "robot_node", "shim": "delaylab.network.shim", "cloud": "cloud_node"}
 
 
-def participants(sc) -> list[tuple[str, str | None]]:
-    """``(role, robot id)`` of every process of a run: one robot process per robot, then the shim and the cloud.
-
-    The id is None for a scenario without a fleet (the processes then need no ``--robot``).
-    """
-    if not sc.fleet:
-        return [("robot", None), ("shim", None), ("cloud", None)]
-    return [("robot", r.id) for r in sc.fleet] + [("shim", None), ("cloud", None)]
-
-
 def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], out: Path, *,
            recording: bool = True, viewer: str | None = None, quiet: bool = False) -> tuple[int, dict | None]:
     """Start the run's processes, wait for the robots to finish, stop the rest, merge: (exit code, metrics)."""
@@ -160,7 +151,7 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
     run_id = f"{sc.name}-{uuid.uuid4().hex[:12]}"
     config = str(sc.resolve(rt.zenoh_config)) if rt.zenoh_config else None
     who = participants(sc)
-    names = [role if rid is None else f"{role}:{rid}" for role, rid in who]
+    names = [process_name(role, rid) for role, rid in who]
     ports = {name: free_port() for name in (*names, "router")}
     flags = endpoints(rt, ports, names)
     common = [str(scenario_path), *(f"--set={o}" for o in overrides), "--out", str(out), "--run-id", run_id]
@@ -169,11 +160,7 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
     # Each process gets the keys of what it signs and checks, and no others (auth.ROLE_KEYS).
     key_files = {}
     if rt.authenticate:
-        master = auth.Keyring(run_id, auth.new_key())
-        for name in names:
-            role, _, rid = name.partition(":")
-            served = [rid] if rid else [r.id for r in sc.fleet] or [sc.robot.id]
-            keyring = auth.role_keyring(master, role, [key_expressions(r) for r in served])
+        for name, keyring in role_keyrings(sc, auth.Keyring(run_id, auth.new_key())).items():
             key_files[name] = ["--key-file", str(auth.write_keyring(key_dir / f"{name.replace(':', '-')}.key",
                                                                      keyring))]
     if config:
