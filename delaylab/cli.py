@@ -119,6 +119,14 @@ def _parser() -> argparse.ArgumentParser:
                     help="scenario YAML files (default: every scenario under scenarios/ here)")
     wm.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE", help=SET_HELP)
 
+    ce = command("certs", "make a throwaway CA, the zenoh router's certificate and one client certificate per "
+                 "role, for mutual TLS")
+    ce.add_argument("dir", metavar="DIR", help="folder to write ca.pem, router.{pem,key}, robot/shim/cloud.{pem,key} "
+                    "into (made if missing; the CA's private key never enters it)")
+    ce.add_argument("--san", action="append", default=[], metavar="DNS:NAME|IP:ADDRESS",
+                    help="a name the clients dial the router by, besides localhost and 127.0.0.1 (repeatable; "
+                         "default: none)")
+
     bm = command("benchmark", "every predictor in the loop and as a shadow over eight networks, as BENCHMARK.md")
     from delaylab.studies.benchmark import add_arguments as benchmark_arguments  # argparse only, nothing heavy
 
@@ -227,6 +235,19 @@ def cmd_export(args) -> int:
     return EXIT_OK
 
 
+def cmd_certs(args) -> int:
+    from delaylab.runtime.certs import CertError, make_certs
+
+    try:
+        written = make_certs(Path(args.dir), tuple(args.san))
+    except CertError as exc:
+        print(f"delaylab: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"wrote {', '.join(p.name for p in written)} into {args.dir} (the CA's key is deleted: nothing can "
+          "sign another)")
+    return EXIT_OK
+
+
 def cmd_warm(args) -> int:
     import time
 
@@ -254,7 +275,8 @@ def cmd_warm(args) -> int:
 COMPILING = {"run", "up", "sweep", "report", "benchmark", "warm"}
 
 COMMANDS = {"run": cmd_run, "up": cmd_up, "report": cmd_report, "chain": cmd_chain, "analyze": cmd_analyze,
-            "sweep": cmd_sweep, "export": cmd_export, "benchmark": cmd_benchmark, "warm": cmd_warm}
+            "sweep": cmd_sweep, "export": cmd_export, "benchmark": cmd_benchmark, "warm": cmd_warm,
+            "certs": cmd_certs}
 
 
 def main(argv=None) -> int:

@@ -342,16 +342,14 @@ def test_ctrl_c_stops_everything_and_keeps_a_partial_run(tmp_path):
     assert {"/joint/joint1/q", "/joint/joint1/q_hat/pid"} <= entities(out / "recording.rrd")
 
 
-MAKE_CERTS = REPO / "scenarios" / "zenoh" / "make_certs.sh"
-
-
 @pytest.mark.slow
 @pytest.mark.usefixtures("realtime_kernels")
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI to make certificates")
 def test_tls_run_through_a_router(tmp_path):
     """`up` in router mode over mutually authenticated TLS, with a CA and certificates made here."""
     certs = tmp_path / "certs"
-    subprocess.run(["bash", str(MAKE_CERTS), str(certs)], check=True, capture_output=True, timeout=30)
+    subprocess.run([sys.executable, "-m", "delaylab", "certs", str(certs)], check=True, capture_output=True,
+                   timeout=60)
     config = tmp_path / "mtls.json5"
     config.write_text(json.dumps({
         "scouting": {"multicast": {"enabled": False}},
@@ -359,8 +357,9 @@ def test_tls_run_through_a_router(tmp_path):
             "root_ca_certificate": str(certs / "ca.pem"),
             "listen_private_key": str(certs / "router.key"),
             "listen_certificate": str(certs / "router.pem"),
-            "connect_private_key": str(certs / "client.key"),
-            "connect_certificate": str(certs / "client.pem"),
+            # `up` gives every process the one zenoh config: here they share the cloud's certificate.
+            "connect_private_key": str(certs / "cloud.key"),
+            "connect_certificate": str(certs / "cloud.pem"),
             "enable_mtls": True,
             "verify_name_on_connect": True,
         }}},

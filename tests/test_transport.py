@@ -7,6 +7,7 @@ import os
 import shutil
 import signal
 import socket
+import stat
 import subprocess
 import sys
 import threading
@@ -317,19 +318,42 @@ def test_liveliness_token_appears_and_disappears_on_close():
     assert events == [(k.alive("robot"), True), (k.alive("robot"), False)]
 
 
-MAKE_CERTS = REPO / "scenarios" / "zenoh" / "make_certs.sh"
-needs_openssl = pytest.mark.skipif(
-    shutil.which("openssl") is None or shutil.which("bash") is None,
-    reason="needs bash and the openssl CLI to make certificates",
-)
+needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI to make certificates")
 
 
 def make_certs(out: Path) -> Path:
-    subprocess.run(["bash", str(MAKE_CERTS), str(out)], check=True, capture_output=True, timeout=30)
-    # The CA's key is not among them: it was deleted once it had signed these two.
-    assert sorted(p.name for p in out.iterdir()) == ["ca.pem", "client.key", "client.pem", "router.key",
-                                                     "router.pem"]
+    """`delaylab certs OUT`, as a user runs it."""
+    res = subprocess.run([sys.executable, "-m", "delaylab", "certs", str(out)], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0, res.stderr
+    # The CA's key is not among them: it was deleted once it had signed these.
+    assert sorted(p.name for p in out.iterdir()) == sorted(["ca.pem"] + [f"{n}.{e}" for n in ("router", "robot",
+                                                            "shim", "cloud") for e in ("pem", "key")])
+    assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in out.glob("*.key"))
     return out
+
+
+@needs_openssl
+def test_certs_cover_the_names_asked_and_refuse_bad_input(tmp_path, capsys, monkeypatch):
+    from delaylab.cli import main
+
+    certs = make_certs(tmp_path / "certs")
+    assert main(["certs", str(tmp_path / "named"), "--san", "DNS:cloud.lab", "--san", "IP:10.0.0.5"]) == 0
+    names = subprocess.run(["openssl", "x509", "-in", str(tmp_path / "named" / "router.pem"), "-noout", "-ext",
+                            "subjectAltName"], capture_output=True, text=True, check=True).stdout
+    assert all(n in names for n in ("DNS:localhost", "IP Address:127.0.0.1", "DNS:cloud.lab", "IP Address:10.0.0.5"))
+    for role in ("robot", "shim", "cloud"):  # each signed by its own CA, not by another's
+        pem = str(certs / f"{role}.pem")
+        assert subprocess.run(["openssl", "verify", "-CAfile", str(certs / "ca.pem"), pem],
+                              capture_output=True).returncode == 0
+        assert subprocess.run(["openssl", "verify", "-CAfile", str(tmp_path / "named" / "ca.pem"), pem],
+                              capture_output=True).returncode != 0
+    capsys.readouterr()
+    assert main(["certs", str(tmp_path / "bad"), "--san", "cloud.lab"]) == 2
+    assert "--san: 'cloud.lab' is not DNS:NAME or IP:ADDRESS" in capsys.readouterr().err
+    monkeypatch.setenv("PATH", str(tmp_path / "nowhere"))
+    assert main(["certs", str(tmp_path / "none")]) == 2
+    assert "needs the openssl command" in capsys.readouterr().err
 
 
 def write_json5(path: Path, config: dict) -> Path:
@@ -414,8 +438,8 @@ def test_example_mtls_configs_through_router(tmp_path, monkeypatch):
             "connect": {"endpoints": ep},
             "scouting": {"multicast": {"enabled": False}},
             "transport": {"link": {"tls": {"root_ca_certificate": "scenarios/zenoh/certs/ca.pem",
-                                           "connect_private_key": str(stranger / "client.key"),
-                                           "connect_certificate": str(stranger / "client.pem"),
+                                           "connect_private_key": str(stranger / "cloud.key"),
+                                           "connect_certificate": str(stranger / "cloud.pem"),
                                            "enable_mtls": True}}},
         })
         with pytest.raises(ConnectionError):

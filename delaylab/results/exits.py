@@ -28,6 +28,8 @@ COMMAND_EXITS = {
     "export": {EXIT_OK: "written", EXIT_BAD_INPUT: BAD_INPUT + ", or a missing extra (the message gives the pip "
                "command)", EXIT_INTERRUPTED: INTERRUPTED},
     "warm": {EXIT_OK: "compiled or loaded", EXIT_BAD_INPUT: BAD_INPUT, EXIT_INTERRUPTED: INTERRUPTED},
+    "certs": {EXIT_OK: "written", EXIT_BAD_INPUT: BAD_INPUT + ", or no openssl command",
+              EXIT_INTERRUPTED: INTERRUPTED},
     "benchmark": {EXIT_OK: "every run ran", EXIT_FAILED: "some runs raised (their cells say error)",
                   EXIT_BAD_INPUT: BAD_INPUT, EXIT_INTERRUPTED: INTERRUPTED},
 }
