@@ -67,6 +67,21 @@ def clamp_into(tau, r, out):
 
 
 @kernel(inline=True)
+def torque_after_limit(tau, gravity, low, high, out):
+    """The torque MuJoCo applies of ``tau`` under the robot's gravity compensation: it adds the gravity torque
+    (``gravity``, qfrc_gravcomp) and limits the sum to each joint's range, so out = clip(tau + g, low, high) - g,
+    and tau itself, bit for bit, where the sum is inside."""
+    for i in range(tau.shape[0]):
+        total = tau[i] + gravity[i]
+        if total > high[i]:
+            out[i] = high[i] - gravity[i]
+        elif total < low[i]:
+            out[i] = low[i] - gravity[i]
+        else:
+            out[i] = tau[i]
+
+
+@kernel(inline=True)
 def accept_command(r, source, seq, t_sample, tau, valid, now):
     """One delivered command: True when it is accepted as the newest (the caller applies the batch's newest)."""
     s = 0.0
@@ -117,3 +132,8 @@ def clamp_entry(state, tau, out):
 @kernel
 def watchdog_entry(state, now, qd, tau_applied):
     watchdog(RobotState(*state), now, qd, tau_applied)
+
+
+@kernel
+def torque_after_limit_entry(tau, gravity, low, high, out):
+    torque_after_limit(tau, gravity, low, high, out)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from delaylab.core.messages import JointState, TorqueCommand
-from robot_node.commands import accept_entry, clamp_entry, new_robot_state, watchdog_entry
+from robot_node.commands import accept_entry, clamp_entry, new_robot_state, torque_after_limit_entry, watchdog_entry
 
 SEQ_MAX = 2**63 - 1  # command seqs and sources are int64 in the kernels; a larger one (the wire allows u64) is dropped
 
@@ -35,6 +35,8 @@ class RobotNode:
         self.tau_applied = plant.tau_input
         self.tau_applied[:] = 0.0
         self._q, self._qd = plant.q, plant.qd
+        self._gravity_compensation = bool(plant.gravity_compensation)
+        self._tau_limited = np.zeros(self.dof)
         self._step = plant.step
         self._dt = plant.dt
         self.seq = -1
@@ -43,6 +45,15 @@ class RobotNode:
     @property
     def safe(self) -> bool:
         return bool(self.state.safe[0])
+
+    def tau_after_limit(self) -> np.ndarray:
+        """The torque the last step applied, as recorded: ``tau_applied``, or with the robot's gravity
+        compensation what MuJoCo applied of it after limiting tau + g(q) (robot_node.commands.torque_after_limit)."""
+        if not self._gravity_compensation:
+            return self.tau_applied
+        p = self.plant
+        torque_after_limit_entry(self.tau_applied, p.gravity_applied, p.torque_low, p.torque_high, self._tau_limited)
+        return self._tau_limited
 
     def counters(self) -> dict:
         s = self.state

@@ -204,6 +204,7 @@ class Plant:
         """Cache the MjData array views: each attribute access builds a new numpy view (~0.2 us)."""
         d, n = self.data, self.dof
         self._qpos, self._qvel, self._ctrl, self._qfrc = d.qpos[:n], d.qvel[:n], d.ctrl, d.qfrc_applied[:n]
+        self._gravity = d.qfrc_gravcomp[:n]
 
     def reset(self, q0=None, qd0=None) -> None:
         """Every joint at the model's reference (qpos0) at rest, then the driven joints at q0, qd0."""
@@ -226,6 +227,12 @@ class Plant:
     def tau_input(self) -> np.ndarray:
         """The actuator input buffer itself: a torque clamped into it is applied by ``step`` without a copy."""
         return self._ctrl
+
+    @property
+    def gravity_applied(self) -> np.ndarray:
+        """The gravity torque MuJoCo added to the driven joints' actuator force in the last step (qfrc_gravcomp,
+        computed at the state the step started from); zero without gravity compensation."""
+        return self._gravity
 
     def step(self, tau: np.ndarray) -> None:
         """One physics step of dt with the torque ``tau`` (already clamped by the caller)."""

@@ -116,9 +116,10 @@ def run(proc: Process) -> int:
         q, qd = plant.q.copy(), plant.qd.copy()
         # The node ticks at its clock's reading (the scenario's clock_offset faults); the pacing and rows keep t.
         pending = robot.tick(node_time(clock, "robot", t), commands)
-        rows.add(t, q, qd, robot.tau_applied, robot.tau_commanded, robot.safe, woke - deadline, woke - perf0)
+        tau = robot.tau_after_limit()
+        rows.add(t, q, qd, tau, robot.tau_commanded, robot.safe, woke - deadline, woke - perf0)
         # Callables: computed only when due, at the logging rate (chain_points ~17 us, the reference ~3 us).
-        logger.log_tick(t, q=q, qd=qd, tau=robot.tau_applied, watchdog_safe=float(robot.safe),
+        logger.log_tick(t, q=q, qd=qd, tau=tau, watchdog_safe=float(robot.safe),
                         e_track=partial(tracking_error, t, q))
         logger.log_arm(t, true=partial(chain_points, q))
         if robot.safe != was_safe:

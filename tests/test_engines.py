@@ -74,6 +74,9 @@ VARIANTS = {
                                      " {kind: kalman, name: kalman, f: model_based}]"],
     "panda": ["@panda"],
     "panda_model_based_feedforward": ["@panda", "predictor.f=model_based", "controller.feedforward=true"],
+    # Gains that drive tau + g(q) past the joints' limits: the recorded tau is what MuJoCo applied after its limit.
+    "panda_torque_limited": ["@panda", "controller.Kc=[400, 400, 400, 400, 40, 40, 40]",
+                             "controller.Kd=[400, 400, 400, 400, 40, 40, 40]"],
     # Gravity left to the cloud (its model has it; the feedforward carries g(q_d)): the arm leaves the reference.
     "panda_gravity_by_feedforward": ["@panda", "robot.gravity_compensation=false", "predictor.f=model_based",
                                      "controller.feedforward=true"],
@@ -179,6 +182,9 @@ def test_the_variants_reach_the_paths_they_name(paper_yaml):
     trimmed = both(paper_yaml, sets_of("history_trimmed"))[0].cloud.predictor
     assert trimmed.bank.hist_n[trimmed.index] < 5000  # of 12000 ticks: the history compacted at its capacity
     assert m("model_based_diverges")["verdict"] == "diverged"
+    limited = both(paper_yaml, sets_of("panda_torque_limited"))[0].timeseries
+    steps = np.isfinite(limited["tau_cmd"]).all(axis=1)
+    assert (limited["tau"][steps] != limited["tau_cmd"][steps]).any()
 
 
 def test_engine_choice_and_refusal(paper_yaml, monkeypatch):

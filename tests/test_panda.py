@@ -77,6 +77,35 @@ def test_the_gravity_torque_is_added_before_the_clamp(root):
     np.testing.assert_array_equal(plant.data.ctrl, tau)
 
 
+def test_the_recorded_torque_is_what_mujoco_applied_after_its_limit(root):
+    """With the robot's gravity compensation, RobotNode.tau_after_limit (what every engine and the real-time
+    robot record as tau) is MuJoCo's own actuator force less the gravity torque it added: the command where
+    tau + g(q) is inside the limits, bit for bit, and the limit less g(q) where it is not."""
+    from delaylab.core.messages import TorqueCommand
+
+    plant = Plant(root / "models" / "panda.xml", gravity_compensation=True)
+    robot = RobotNode("arm0", plant, watchdog_timeout=1.0)
+    robot.start(0.0, READY)
+    inside = np.array([1.0, -2.0, 0.5, 3.0, 0.2, -0.2, 0.1])
+    beyond = np.array([100.0, -100.0, 5.0, 80.0, 11.5, -11.5, 3.0])  # joint 4: 80 + 18.7 is beyond 87
+    for k, tau in enumerate([inside, beyond, inside, -beyond]):
+        robot.tick(k * 1e-3, [TorqueCommand("arm0", k, k * 1e-3, k * 1e-3, tau)])
+        d = plant.data
+        mujoco_applied = d.qfrc_actuator[:7] - d.qfrc_gravcomp[:7]
+        recorded = robot.tau_after_limit()
+        np.testing.assert_allclose(recorded, mujoco_applied, rtol=0, atol=1e-12)
+        total = tau + d.qfrc_gravcomp[:7]
+        inside_limits = (-LIMITS <= total) & (total <= LIMITS)
+        np.testing.assert_array_equal(recorded[inside_limits], tau[inside_limits])
+        assert inside_limits.all() == (tau is inside)
+    # Without compensation the recorded torque is the applied one, the clamp being the robot's own.
+    plain = RobotNode("arm0", Plant(root / "models" / "panda.xml"), watchdog_timeout=1.0)
+    plain.start(0.0, READY)
+    plain.tick(0.0, [TorqueCommand("arm0", 0, 0.0, 0.0, beyond)])
+    assert plain.tau_after_limit() is plain.tau_applied
+    np.testing.assert_array_equal(plain.tau_applied, np.clip(beyond, -LIMITS, LIMITS))
+
+
 def test_a_model_with_its_own_gravcomp_is_refused_with_compensation(tmp_path, root):
     text = (root / "models" / "panda.xml").read_text().replace('<body name="link3"', '<body name="link3" gravcomp="1"')
     path = tmp_path / "own.xml"

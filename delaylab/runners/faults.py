@@ -73,7 +73,7 @@ class FaultLoop(PythonLoop):
                 self.QDES[k] = cloud.q_d
             for m in robot.tick(node_time(self.clock["robot"], "robot", now), cmd.deliver(now)):
                 meas.send(m, now + dt)  # at its true send time, whatever the robot's clock reads
-            self.TAU[k] = robot.tau_applied
+            self.TAU[k] = robot.tau_after_limit()
             self.SAFE[k] = robot.safe
         return k
 

@@ -124,7 +124,7 @@ class PythonLoop:
             record_cloud(k)
             for m in robot_tick(now, cmd_deliver(now)):
                 meas_send(m, m.t_send)
-            TAU[k] = robot.tau_applied
+            TAU[k] = robot.tau_after_limit()
         return k
 
     def receiver_counters(self) -> dict:

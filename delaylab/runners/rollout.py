@@ -32,7 +32,7 @@ from delaylab.core.kernels import call_c
 from delaylab.core.messages import JointState
 from delaylab.network.schedule import schedule
 from delaylab.results.divergence import check_block
-from robot_node.commands import RobotState, accept_command, clamp_into, watchdog
+from robot_node.commands import RobotState, accept_command, clamp_into, torque_after_limit, watchdog
 from robot_node.environment import sine_force
 from robot_node.plant import c_library
 
@@ -72,6 +72,10 @@ class Loop(NamedTuple):
     qvel: np.ndarray
     ctrl: np.ndarray
     qfrc: np.ndarray
+    gravity_compensation: bool  # the robot's own: the recorded tau is what MuJoCo applies after its limit
+    gravity: np.ndarray  # qfrc_gravcomp of the driven joints
+    torque_low: np.ndarray  # the limits MuJoCo applies to tau + g
+    torque_high: np.ndarray
 
 
 class Wire(NamedTuple):
@@ -210,7 +214,10 @@ if kernels.numba is not None:
                 w.meas_t[m] = now + lp.dt
                 w.meas_q[m] = lp.qpos
                 w.meas_applied[m] = robot.cmd_seq[0]
-            r.tau[k] = lp.ctrl
+            if lp.gravity_compensation:
+                torque_after_limit(lp.ctrl, lp.gravity, lp.torque_low, lp.torque_high, r.tau[k])
+            else:
+                r.tau[k] = lp.ctrl
 
 
 class Rollout:
@@ -235,7 +242,8 @@ class Rollout:
                     np.array([robot.seq + 1, 0, 0, -1, int(cloud.awaiting_first)], dtype=np.int64))
         fn, model, data = plant.c_entry("mj_step")
         loop = Loop(times, every, pe, plant.dt, plant.env_sine, np.array([fn, model, data], dtype=np.int64),
-                    plant.q, plant.qd, plant.tau_input, plant._qfrc)
+                    plant.q, plant.qd, plant.tau_input, plant._qfrc, bool(plant.gravity_compensation),
+                    plant.gravity_applied, plant.torque_low, plant.torque_high)
         ctl = cloud.controller
         x = np.zeros((len(cloud.builtin), 2 * n))
         self.cloud_ = Cloud(cloud.units, x, cloud.active, cloud.model, cloud.receiver._raw, ctl.Ku, ctl.alpha,
