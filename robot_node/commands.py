@@ -50,13 +50,12 @@ def clamp_into(tau, r, out):
     """out = tau limited to the actuators' range; a non-finite element (NaN or inf, as -damping * qd gives for a
     velocity that is no longer a number) becomes zero torque, limited in turn, so nothing non-finite reaches ctrl.
     A copy when every element is finite and inside every range (the common case, one pass)."""
-    lo, hi = np.inf, -np.inf
-    finite = True
+    lo, hi, s = tau[0], tau[0], 0.0
     for v in tau:
-        finite = finite and v - v == 0.0  # False for NaN and +-inf
-        lo = v if v < lo else lo
-        hi = v if v > hi else hi
-    if finite and lo >= r.inside_low and hi <= r.inside_high:
+        lo = min(lo, v)
+        hi = max(hi, v)
+        s += v  # finite exactly when every element is (short of overflow, which takes the loop below)
+    if s - s == 0.0 and lo >= r.inside_low and hi <= r.inside_high:
         out[:] = tau
         return
     for i in range(tau.shape[0]):
