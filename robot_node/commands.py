@@ -29,7 +29,7 @@ class RobotState(NamedTuple):
     inside_high: float
     cmd_seq: np.ndarray  # (1,) int64: seq of the newest accepted command; -1: none since start or safe mode
     cmd_source: np.ndarray  # (1,) int64: the source of that command; -1: none since start or safe mode
-    last_command_t: np.ndarray  # (1,) the stamp of the newest accepted command, or the start; never after its arrival [s]
+    last_command_t: np.ndarray  # (1,) the newest accepted command's stamp (never after its arrival), or the start [s]
     safe: np.ndarray  # (1,) int64: 1 in safe mode
     safe_entries: np.ndarray  # (1,) int64
     safe_steps: np.ndarray  # (1,) int64: physics steps spent in safe mode

@@ -323,6 +323,24 @@ def merge_recordings(out: Path, robot_ids: Sequence[str] = ()) -> Path | None:
         return None
 
 
+def _clear(out: Path, owner: str | None) -> int:
+    """Remove a previous run's files from ``out`` (a fleet's robot folders are the subfolders holding a robot's
+    status: never another run's results), then give the folder to ``owner`` if one is named."""
+    robots = [d.name for d in out.iterdir() if d.is_dir() and (d / "robot.json").exists()] if out.is_dir() else []
+    clear_outputs(out, robots)
+    if owner:
+        import pwd
+
+        try:
+            user = pwd.getpwnam(owner)
+        except KeyError:
+            print(f"delaylab: --owner: no user {owner!r} here", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        out.mkdir(parents=True, exist_ok=True)
+        os.chown(out, user.pw_uid, user.pw_gid)
+    return EXIT_OK
+
+
 def tool_main(argv: list[str] | None = None) -> int:
     """``python -m delaylab.realtime collect|clear|keys``: for runs whose processes were started by hand (or by
     compose)."""
@@ -344,39 +362,21 @@ def tool_main(argv: list[str] | None = None) -> int:
     ks.add_argument("--out", required=True)
     ks.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
     args = p.parse_args(argv)
-    if args.command == "keys":
-        from delaylab.runners.roles import write_role_keys  # derives the key expressions' keys: imports zenoh
-
-        try:
-            sc = scenario_mod.load(args.scenario, args.overrides)
-        except scenario_mod.ScenarioError as exc:
-            print(f"delaylab: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT
-        for name, path in write_role_keys(sc, Path(args.out)).items():
-            print(f"{name}: {path}")
-        return EXIT_OK
     if args.command == "clear":
-        # A fleet's robot folders are the subfolders holding a robot's status: never another run's results.
-        out = Path(args.out)
-        robots = [d.name for d in out.iterdir() if d.is_dir() and (d / "robot.json").exists()] if out.is_dir() else []
-        clear_outputs(out, robots)
-        if args.owner:
-            import pwd
-
-            try:
-                user = pwd.getpwnam(args.owner)
-            except KeyError:
-                print(f"delaylab: --owner: no user {args.owner!r} here", file=sys.stderr)
-                return EXIT_BAD_INPUT
-            out.mkdir(parents=True, exist_ok=True)
-            os.chown(out, user.pw_uid, user.pw_gid)
-        return EXIT_OK
-    setup_logging(args.quiet)
+        return _clear(Path(args.out), args.owner)
+    if args.command == "collect":
+        setup_logging(args.quiet)
     try:
         sc = scenario_mod.load(args.scenario, args.overrides)
     except scenario_mod.ScenarioError as exc:
         print(f"delaylab: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.command == "keys":
+        from delaylab.runners.roles import write_role_keys  # derives the key expressions' keys: imports zenoh
+
+        for name, path in write_role_keys(sc, Path(args.out)).items():
+            print(f"{name}: {path}")
+        return EXIT_OK
     out = Path(args.out)
     try:
         metrics = collect_run(sc, out)

@@ -31,7 +31,7 @@ from delaylab.edges.transport import make_config
 from delaylab.results.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, run_exit_code
 from delaylab.runners.collect import clear_outputs, collect_run, merge_recordings
 from delaylab.runners.progress import ProgressLine
-from delaylab.runners.roles import participants, process_name, role_keyrings
+from delaylab.runners.roles import file_name, participants, process_name, role_keyrings
 from delaylab.runtime import auth, lifeline
 from delaylab.runtime.process import setup_logging
 from delaylab.scenario import build
@@ -161,8 +161,7 @@ def run_up(sc, rt: RealtimeSpec, scenario_path: str, overrides: Sequence[str], o
     key_files = {}
     if rt.authenticate:
         for name, keyring in role_keyrings(sc, auth.Keyring(run_id, auth.new_key())).items():
-            key_files[name] = ["--key-file", str(auth.write_keyring(key_dir / f"{name.replace(':', '-')}.key",
-                                                                     keyring))]
+            key_files[name] = ["--key-file", str(auth.write_keyring(key_dir / f"{file_name(name)}.key", keyring))]
     if config:
         common += ["--zenoh-config", config]
     if viewer:

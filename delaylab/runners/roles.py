@@ -29,6 +29,11 @@ def process_name(role: str, robot_id: str | None) -> str:
     return role if robot_id is None else f"{role}:{robot_id}"
 
 
+def file_name(name: str) -> str:
+    """A :func:`process_name` as a file or folder name (``robot-ID`` for ``robot:ID``)."""
+    return name.replace(":", "-")
+
+
 def role_keyrings(sc, master: auth.Keyring) -> dict[str, auth.Keyring]:
     """Each process's keyring (by :func:`process_name`): a fleet's robot holds its own robot's keys, the shim
     and the cloud those of every robot they serve."""
@@ -38,14 +43,13 @@ def role_keyrings(sc, master: auth.Keyring) -> dict[str, auth.Keyring]:
             for role, rid in participants(sc)}
 
 
-def write_role_keys(sc, out: Path, master: auth.Keyring | None = None) -> dict[str, Path]:
-    """A fresh run's keyrings (or ``master``'s), each in a folder of its own (``OUT/robot/run.key``,
-    ``OUT/robot-ID/run.key``, ``OUT/shim/run.key``, ``OUT/cloud/run.key``), so that each can be a volume that
-    only its process mounts.  The master key is written nowhere."""
-    master = master or auth.Keyring(auth.new_run_id(), auth.new_key())
+def write_role_keys(sc, out: Path) -> dict[str, Path]:
+    """A fresh run's keyrings, each in a folder of its own (``OUT/robot/run.key``, ``OUT/robot-ID/run.key``,
+    ``OUT/shim/run.key``, ``OUT/cloud/run.key``), so that each can be a volume that only its process mounts.
+    The master key is written nowhere."""
     written = {}
-    for name, keyring in role_keyrings(sc, master).items():
-        folder = Path(out) / name.replace(":", "-")
+    for name, keyring in role_keyrings(sc, auth.Keyring(auth.new_run_id(), auth.new_key())).items():
+        folder = Path(out) / file_name(name)
         folder.mkdir(mode=0o700, parents=True, exist_ok=True)
         os.chmod(folder, 0o700)  # a volume's mount point may come with another mode
         written[name] = auth.write_keyring(folder / "run.key", keyring)

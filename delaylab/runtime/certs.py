@@ -28,7 +28,7 @@ class CertError(ValueError):
     """Bad input, or no openssl: the message names the option."""
 
 
-def make_certs(out: Path, extra_names: tuple[str, ...] = (), roles: tuple[str, ...] = ROLES) -> list[Path]:
+def make_certs(out: Path, extra_names: tuple[str, ...] = ()) -> list[Path]:
     """Write ``ca.pem``, ``router.pem``/``router.key`` and ``ROLE.pem``/``ROLE.key`` for each role into ``out``;
     the router's certificate covers :data:`ROUTER_NAMES` and ``extra_names`` (``DNS:host`` or ``IP:addr``).
     Returns the files written."""
@@ -47,7 +47,7 @@ def make_certs(out: Path, extra_names: tuple[str, ...] = (), roles: tuple[str, .
                  "-addext", "keyUsage=critical,keyCertSign,cRLSign")
         written = [out / "ca.pem"]
         signed = [("router", "serverAuth", ",".join(ROUTER_NAMES + tuple(extra_names)))]
-        signed += [(role, "clientAuth", f"DNS:delaylab-{role}") for role in roles]
+        signed += [(role, "clientAuth", f"DNS:delaylab-{role}") for role in ROLES]
         for name, usage, names in signed:
             written += _sign(out, Path(ca_dir), name, usage, names)
     return written
